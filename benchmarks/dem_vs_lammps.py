@@ -190,7 +190,7 @@ def bidisperse(threads: int):
                                ("single", np.zeros(len(rad), np.int32), np.array([rad.max()]), 1)):
         t0 = time.perf_counter()
         for _ in range(reps):             # compiled already by the run above
-            out = build(pos, rad, lv, rm, *args)
+            out = build(pos, rad, sim._frozen, lv, rm, *args)
         times[name] = (time.perf_counter() - t0) / reps
         times[name + "_pairs"] = int(out[1].size)
     return res, times, sim.dt

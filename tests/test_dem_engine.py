@@ -33,8 +33,8 @@ def test_multigrid_full_list_equals_brute_force_pairs():
     periodic = np.array([True, True, False])
     level, rmax = assign_levels(r)
     assert rmax.size >= 2
-    offsets, nbr, hist, t_off, t_ent = build_neighbour_list(
-        pos, r, level, rmax, skin, np.zeros(3), L, periodic, np.arange(n, dtype=np.int64),
+    offsets, nbr, hist, t_off, t_ent, t_rows = build_neighbour_list(
+        pos, r, np.zeros(n, np.bool_), level, rmax, skin, np.zeros(3), L, periodic, np.arange(n, dtype=np.int64),
         np.full(n, -1, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0, np.int64),
         np.zeros((0, 3)))
     got = []
@@ -46,6 +46,8 @@ def test_multigrid_full_list_equals_brute_force_pairs():
     for j in range(0, n, 7):
         ent = t_ent[t_off[j]:t_off[j + 1]]
         assert np.all(np.diff(ent) > 0) and np.all(nbr[ent] == j)
+        rows = t_rows[t_off[j]:t_off[j + 1]]
+        assert np.all((offsets[rows] <= ent) & (ent < offsets[rows + 1]))   # the owning rows
     assert t_off[-1] == nbr.size
     tree = cKDTree(pos, boxsize=[L[0], L[1], 1e9])
     want = set()

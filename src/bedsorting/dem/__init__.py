@@ -8,11 +8,13 @@ Modules, split the way LAMMPS splits a granular run:
 - :mod:`.integrate` -- velocity Verlet (``nve/sphere``) and the step loop
 - :mod:`.walls` -- planar walls
 - :mod:`.fluid` -- ``Fluid``: buoyancy and Schiller–Naumann drag in quiescent water
+- :mod:`.sleeping` -- ``Sleep``: settled particles stop costing until a neighbour moves
 - :mod:`.output` -- LAMMPS dumps, checkpoints, progress bar
 - :mod:`.simulation` -- ``Simulation``, the thin object that wires them
 """
 from .fluid import Fluid
 from .material import Material
 from .simulation import Contacts, Simulation
+from .sleeping import Sleep
 
-__all__ = ["Simulation", "Material", "Fluid", "Contacts"]
+__all__ = ["Simulation", "Material", "Fluid", "Contacts", "Sleep"]

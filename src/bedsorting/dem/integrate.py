@@ -6,8 +6,8 @@ One step of length ``dt`` (``dtf = dt/2``)::
     [neighbour check; forces F, T at the new positions and half-step velocities]
     v += dtf F/m;   omega += dtf T/I                         (final_integrate)
 
-with ``I = 2/5 m r^2``.  Frozen particles are skipped (not moved, their velocities kept) but
-stay in every contact.  :func:`run_steps` runs many steps inside one compiled loop and
+with ``I = 2/5 m r^2``.  Frozen and sleeping particles (:mod:`.sleeping`) are skipped (not
+moved) but stay in every contact with a moving particle.  :func:`run_steps` runs many steps inside one compiled loop and
 returns to Python only when the Verlet list needs a rebuild (a particle moved more than
 half the skin since the last build) or the steps are done.
 
@@ -39,23 +39,24 @@ STATUS_REBUILD = 1
 
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
-def _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, offsets, nbr, hist,
+def _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep, offsets, nbr, hist,
               pair_force, pair_nxft, pair_hd, p_ystar, p_gstar, p_damp, p_tratio, p_mu, box_len,
               periodic, dt, update):
     """Force of each pair in row ``i`` on ``i`` (``pair_force``), ``n x F_t``
     (``pair_nxft``) and ``delta/2`` (``pair_hd``; -1 when not touching).  Advances and
-    resets the histories when ``update``."""
+    resets the histories when ``update``.  Pairs of two resting particles (frozen or
+    asleep) are skipped, their histories kept."""
     lx = box_len[0]; ly = box_len[1]
     px = periodic[0]; py = periodic[1]
     xi = pos[i, 0]; yi = pos[i, 1]; zi = pos[i, 2]
-    ri = radius[i]; imi = inv_mass[i]; ti = mtype[i]; fi = frozen[i]
+    ri = radius[i]; imi = inv_mass[i]; ti = mtype[i]; fi = frozen[i] or asleep[i] != 0
     vxi = vel[i, 0]; vyi = vel[i, 1]; vzi = vel[i, 2]
     wxi = omega[i, 0]; wyi = omega[i, 1]; wzi = omega[i, 2]
     for k in range(offsets[i], offsets[i + 1]):
         j = nbr[k]
+        if fi and (frozen[j] or asleep[j] != 0):
+            continue        # read by no gather: both members rest
         pair_hd[k] = -1.0
-        if fi and frozen[j]:
-            continue
         dx = xi - pos[j, 0]
         dy = yi - pos[j, 1]
         dz = zi - pos[j, 2]
@@ -151,9 +152,30 @@ def _gather(i, pos, vel, omega, radius, mass, mtype, offsets, t_offsets, t_entri
     return fx, fy, fz, tx + wtx, ty + wty, tz + wtz
 
 
+@njit(cache=True, fastmath=FASTMATH, inline="always")
+def _moving(i, vel, omega, radius, sleep_v2):
+    """Faster than the quiet speed, by velocity or by the surface speed of its spin."""
+    v2 = vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2]
+    w2 = (omega[i, 0] * omega[i, 0] + omega[i, 1] * omega[i, 1] + omega[i, 2] * omega[i, 2]) * (
+        radius[i] * radius[i])
+    return v2 >= sleep_v2 or w2 >= sleep_v2
+
+
+@njit(cache=True, fastmath=FASTMATH, inline="always")
+def _woken(i, moving, offsets, nbr, t_offsets, t_rows):
+    """A sleeping ``i`` with a moving particle in its Verlet list."""
+    w = 0
+    for k in range(offsets[i], offsets[i + 1]):   # no early exit: a branch-free loop is 2.5x faster
+        w |= moving[nbr[k]]
+    for q in range(t_offsets[i], t_offsets[i + 1]):
+        w |= moving[t_rows[q]]
+    return w != 0
+
+
 def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xref,
                   radius, mass, inv_mass, inv_inertia, body_mass, mtype, frozen,
-                  offsets, nbr, hist, t_offsets, t_entries, pair_force, pair_nxft, pair_hd,
+                  asleep, calm, moving, sleep_flag, sleep_v2, sleep_steps,
+                  offsets, nbr, hist, t_offsets, t_entries, t_rows, pair_force, pair_nxft, pair_hd,
                   p_ystar, p_gstar, p_damp, p_tratio, p_mu,
                   wall_axis, wall_sign, wall_pos, wall_hist, wall_near,
                   w_ystar, w_gstar, w_damp, w_tratio, w_mu,
@@ -166,6 +188,14 @@ def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xr
     list and call again with ``start_at_force=True``); ``max_step`` is the largest
     displacement of a particle in one step (m).  Compiled twice: :func:`run_steps`
     (threaded) and :func:`run_steps_serial` (one thread, for small systems).
+
+    Sleeping (:mod:`.sleeping`, on when ``sleep_steps > 0``): at its final kick an awake
+    particle records whether it moves (``moving``) and counts its quiet steps (``calm``);
+    after the kicks, a sleeping particle with a moving particle in its Verlet list is
+    flagged to wake.  Changes go to ``sleep_flag`` and are applied at the start of the
+    particle's next drift, so every decision reads one step's state and the order of threads
+    does not matter.  A particle falling asleep has its velocity, spin, force and torque set
+    to zero; a waking one starts from rest.
     """
     n = pos.shape[0]
     dtf = 0.5 * dt
@@ -175,12 +205,24 @@ def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xr
     lim2 = half_skin * half_skin
     for s in range(nsteps):
         if not (s == 0 and start_at_force):
-            # initial_integrate + displacement check
+            # pending sleep changes, initial_integrate + displacement check
             for c in prange(nchunk):
                 dmax = 0.0
                 smax = 0.0
                 for i in range(c * csize, min(n, (c + 1) * csize)):
-                    if frozen[i]:
+                    flag = sleep_flag[i]
+                    if flag != 0:
+                        sleep_flag[i] = 0
+                        if flag == 1:
+                            asleep[i] = 0
+                            calm[i] = 0
+                        else:
+                            asleep[i] = 1
+                            moving[i] = 0
+                            for a in range(3):
+                                vel[i, a] = 0.0; omega[i, a] = 0.0
+                                force[i, a] = 0.0; torque[i, a] = 0.0
+                    if frozen[i] or asleep[i] != 0:
                         continue
                     im = dtf * inv_mass[i]
                     vx = vel[i, 0] + im * force[i, 0]
@@ -215,11 +257,11 @@ def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xr
                 return s, STATUS_REBUILD, math.sqrt(max_step2)
         # forces at the new positions (pair pass), then gather + final_integrate
         for i in prange(n):
-            _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, offsets, nbr,
-                      hist, pair_force, pair_nxft, pair_hd, p_ystar, p_gstar, p_damp, p_tratio, p_mu,
-                      box_len, periodic, dt, True)
+            _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep, offsets,
+                      nbr, hist, pair_force, pair_nxft, pair_hd, p_ystar, p_gstar, p_damp, p_tratio,
+                      p_mu, box_len, periodic, dt, True)
         for i in prange(n):
-            if frozen[i]:
+            if frozen[i] or asleep[i] != 0:
                 continue
             fx, fy, fz, tx, ty, tz = _gather(
                 i, pos, vel, omega, radius, mass, mtype, offsets, t_offsets, t_entries,
@@ -236,6 +278,19 @@ def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xr
             omega[i, 0] += ii * tx
             omega[i, 1] += ii * ty
             omega[i, 2] += ii * tz
+            if sleep_steps > 0:
+                if _moving(i, vel, omega, radius, sleep_v2):
+                    moving[i] = 1
+                    calm[i] = 0
+                else:
+                    moving[i] = 0
+                    calm[i] += 1
+                    if calm[i] >= sleep_steps:
+                        sleep_flag[i] = 2
+        if sleep_steps > 0:
+            for i in prange(n):
+                if asleep[i] != 0 and _woken(i, moving, offsets, nbr, t_offsets, t_rows):
+                    sleep_flag[i] = 1
     return nsteps, STATUS_DONE, math.sqrt(max_step2)
 
 
@@ -243,7 +298,7 @@ run_steps, run_steps_serial = compiled_twice(_run_steps_py, "run_steps_serial")
 
 
 def _compute_forces_py(pos, vel, omega, force, torque, radius, mass, inv_mass, body_mass,
-                       mtype, frozen, offsets, nbr, hist, t_offsets, t_entries, pair_force,
+                       mtype, frozen, asleep, offsets, nbr, hist, t_offsets, t_entries, pair_force,
                        pair_nxft, pair_hd, p_ystar, p_gstar, p_damp, p_tratio, p_mu,
                        wall_axis, wall_sign, wall_pos, wall_hist, wall_near,
                        w_ystar, w_gstar, w_damp, w_tratio, w_mu,
@@ -252,14 +307,15 @@ def _compute_forces_py(pos, vel, omega, force, torque, radius, mass, inv_mass, b
 
     Initialises ``F`` and ``T`` before the first step after particles were added or removed
     (as LAMMPS' setup, which evaluates the pair forces without updating the shear history).
+    Resting particles (frozen or asleep) get zero.
     """
     n = pos.shape[0]
     for i in prange(n):
-        _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, offsets, nbr,
+        _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep, offsets, nbr,
                   hist, pair_force, pair_nxft, pair_hd, p_ystar, p_gstar, p_damp, p_tratio, p_mu,
                   box_len, periodic, dt, False)
     for i in prange(n):
-        if frozen[i]:
+        if frozen[i] or asleep[i] != 0:
             force[i, 0] = 0.0; force[i, 1] = 0.0; force[i, 2] = 0.0
             torque[i, 0] = 0.0; torque[i, 1] = 0.0; torque[i, 2] = 0.0
             continue

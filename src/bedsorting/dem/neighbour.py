@@ -128,12 +128,13 @@ def _range(p, cut, lo, cell, n, periodic):
 
 
 @njit(cache=True)
-def _search(i, lv_first, lv_last, pos, radius, rmax, skin, box_len, periodic,
+def _search(i, lv_first, lv_last, pos, radius, frozen, rmax, skin, box_len, periodic,
             g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start):
     """Neighbours of ``i`` in levels ``lv_first..lv_last`` (in ``lv_first``, its own level,
-    only ``j > i``); written to ``out[start:]`` if ``out`` is non-empty (count mode
-    otherwise).  Returns the count."""
+    only ``j > i``; never a frozen ``j`` of a frozen ``i``); written to ``out[start:]`` if
+    ``out`` is non-empty (count mode otherwise).  Returns the count."""
     count = 0
+    fi = frozen[i]
     write = out.shape[0] > 0
     xi = pos[i, 0]; yi = pos[i, 1]; zi = pos[i, 2]
     ri = radius[i]
@@ -155,7 +156,7 @@ def _search(i, lv_first, lv_last, pos, radius, rmax, skin, box_len, periodic,
                     c = base + kx
                     for s in range(cell_start[c], cell_start[c + 1]):
                         j = cell_items[s]
-                        if lv == lv_first and j <= i:
+                        if (lv == lv_first and j <= i) or (fi and frozen[j]):
                             continue
                         dx = xi - pos[j, 0]
                         dy = yi - pos[j, 1]
@@ -183,7 +184,7 @@ def _search(i, lv_first, lv_last, pos, radius, rmax, skin, box_len, periodic,
     return count
 
 
-def _build_neighbour_list_py(pos, radius, level, rmax, skin, box_lo, box_len, periodic,
+def _build_neighbour_list_py(pos, radius, frozen, level, rmax, skin, box_lo, box_len, periodic,
                              ids, old_index, old_offsets, old_nbr, old_ids, old_hist):
     """Half Verlet list (CSR) with its transposed index; histories carried over by ids.
 
@@ -192,6 +193,8 @@ def _build_neighbour_list_py(pos, radius, level, rmax, skin, box_lo, box_len, pe
     pos : (N, 3) float64
         Positions, wrapped into the box along periodic axes.
     radius : (N,) float64
+    frozen : (N,) bool
+        Pairs of two frozen particles are left out (they never interact).
     level : (N,) int32
         Size class of each particle (:func:`assign_levels`); ``rmax`` its largest radius.
     skin : float, m
@@ -206,7 +209,8 @@ def _build_neighbour_list_py(pos, radius, level, rmax, skin, box_lo, box_len, pe
     Returns
     -------
     offsets : (N+1,) int64; neighbours : (E,) int32; hist : (E, 3) float64;
-    t_offsets : (N+1,) int64; t_entries : (E,) int64
+    t_offsets : (N+1,) int64; t_entries : (E,) int64; t_rows : (E,) int32 (the row owning
+    each transposed entry)
     """
     n = pos.shape[0]
     nlev = rmax.shape[0]
@@ -215,7 +219,7 @@ def _build_neighbour_list_py(pos, radius, level, rmax, skin, box_lo, box_len, pe
     empty = np.zeros(0, np.int32)
     count = np.zeros(n, np.int64)
     for i in prange(n):
-        count[i] = _search(i, level[i], nlev - 1, pos, radius, rmax, skin, box_len, periodic,
+        count[i] = _search(i, level[i], nlev - 1, pos, radius, frozen, rmax, skin, box_len, periodic,
                            g_lo, g_cell, g_n, g_off, cell_start, cell_items, empty, 0)
     offsets = np.zeros(n + 1, np.int64)
     for i in range(n):
@@ -223,7 +227,7 @@ def _build_neighbour_list_py(pos, radius, level, rmax, skin, box_lo, box_len, pe
     nbr = np.empty(offsets[n], np.int32)
     for i in prange(n):
         if count[i] > 0:
-            _search(i, level[i], nlev - 1, pos, radius, rmax, skin, box_len, periodic,
+            _search(i, level[i], nlev - 1, pos, radius, frozen, rmax, skin, box_len, periodic,
                     g_lo, g_cell, g_n, g_off, cell_start, cell_items, nbr, offsets[i])
     # transposed index: for each j, the entries (i, j) in ascending entry order
     t_offsets = np.zeros(n + 1, np.int64)
@@ -233,10 +237,13 @@ def _build_neighbour_list_py(pos, radius, level, rmax, skin, box_lo, box_len, pe
         t_offsets[i + 1] += t_offsets[i]
     fill = t_offsets[:-1].copy()
     t_entries = np.empty(offsets[n], np.int64)
-    for k in range(offsets[n]):
-        j = nbr[k]
-        t_entries[fill[j]] = k
-        fill[j] += 1
+    t_rows = np.empty(offsets[n], np.int32)
+    for i in range(n):
+        for k in range(offsets[i], offsets[i + 1]):
+            j = nbr[k]
+            t_entries[fill[j]] = k
+            t_rows[fill[j]] = i
+            fill[j] += 1
     # carry the tangential history over by stable ids
     hist = np.zeros((offsets[n], 3))
     for i in prange(n):
@@ -263,7 +270,7 @@ def _build_neighbour_list_py(pos, radius, level, rmax, skin, box_lo, box_len, pe
                         hist[k, 1] = -old_hist[k2, 1]
                         hist[k, 2] = -old_hist[k2, 2]
                         break
-    return offsets, nbr, hist, t_offsets, t_entries
+    return offsets, nbr, hist, t_offsets, t_entries, t_rows
 
 
 build_neighbour_list, build_neighbour_list_serial = compiled_twice(

@@ -31,6 +31,7 @@ from .integrate import (STATUS_REBUILD, compute_forces, compute_forces_serial, r
                         run_steps_serial)
 from .material import Material, mix_materials, rayleigh_time
 from .neighbour import assign_levels, build_neighbour_list, build_neighbour_list_serial
+from .sleeping import Sleep
 from .walls import WALL_NAMES, near_walls, wall_arrays
 
 __all__ = ["Simulation", "Contacts"]
@@ -121,6 +122,10 @@ class Simulation:
     sort_every : int
         Spatially sort the particles (cache locality) every this many list rebuilds
         (default 20).  Ids stay stable.
+    sleep : Sleep, optional
+        Put settled particles to sleep (:mod:`.sleeping`): not integrated, their pairs with
+        other resting particles not evaluated, woken when a neighbour moves.  Default
+        ``None`` (off).  The quiet speed is that of the smallest grain present.
 
     Notes
     -----
@@ -134,7 +139,7 @@ class Simulation:
                  gravity=(0.0, 0.0, -9.81), fluid: Fluid | None = None, dt: float | None = None,
                  dt_fraction: float = 0.1, skin: float | None = None, threads: int | None = None,
                  wall_material: Material | None = None, pair_restitution: dict | None = None,
-                 pair_friction: dict | None = None, sort_every: int = 20):
+                 pair_friction: dict | None = None, sort_every: int = 20, sleep: Sleep | None = None):
         # materials -> classes
         if material is None:
             material = Material.paper()
@@ -217,6 +222,9 @@ class Simulation:
             raise ValueError(f"sort_every = {sort_every!r} is invalid: must be an integer >= 1")
         self._dt_user, self._dt_fraction, self._skin_user = dt, float(dt_fraction), skin
         self._threads, self._sort_every = threads, int(sort_every)
+        if sleep is not None and not isinstance(sleep, Sleep):
+            raise ValueError(f"sleep must be a Sleep or None, got {sleep!r}")
+        self._sleep = sleep
         self._dt = dt
         self._skin = skin
         self._step = 0
@@ -236,12 +244,15 @@ class Simulation:
         self._radius = np.zeros(n); self._mass = np.zeros(n); self._inv_mass = np.zeros(n)
         self._inv_inertia = np.zeros(n); self._body_mass = np.zeros(n)
         self._mtype = np.zeros(n, np.int32); self._frozen = np.zeros(n, np.bool_)
+        self._asleep = np.zeros(n, np.uint8); self._calm = np.zeros(n, np.int64)
+        self._sleep_flag = np.zeros(n, np.uint8); self._moving = np.zeros(n, np.uint8)
         self._ids = np.zeros(n, np.int64)
         self._wall_hist = np.zeros((n, nw, 3))
         self._wall_near = np.full(n, 255, np.uint8)
         self._offsets = np.zeros(n + 1, np.int64); self._nbr = np.zeros(0, np.int32)
         self._hist = np.zeros((0, 3)); self._list_ids = np.zeros(n, np.int64)
         self._t_offsets = np.zeros(n + 1, np.int64); self._t_entries = np.zeros(0, np.int64)
+        self._t_rows = np.zeros(0, np.int32)
         self._alloc_pair_scratch()
         self._old_index = np.arange(n, dtype=np.int64)
         self._list_valid = False
@@ -258,7 +269,7 @@ class Simulation:
 
     _PER_PARTICLE = ("_pos", "_vel", "_omega", "_force", "_torque", "_xref", "_radius", "_mass",
                      "_inv_mass", "_inv_inertia", "_body_mass", "_mtype", "_frozen", "_ids",
-                     "_wall_hist", "_wall_near")
+                     "_wall_hist", "_wall_near", "_asleep", "_calm", "_sleep_flag", "_moving")
 
     def _permute(self, index: np.ndarray) -> None:
         """Keep/reorder particle rows: new row ``p`` is old row ``index[p]``."""
@@ -326,6 +337,31 @@ class Simulation:
     def frozen(self) -> np.ndarray:
         """(N,) bool: particles excluded from integration (still in contacts)."""
         return self._frozen[self._id_order()]
+
+    @property
+    def asleep(self) -> np.ndarray:
+        """(N,) bool: particles asleep (:mod:`.sleeping`; a change decided in the last step
+        counts as made)."""
+        state = np.where(self._sleep_flag == 0, self._asleep, self._sleep_flag == 2)
+        return state[self._id_order()].astype(np.bool_)
+
+    @property
+    def n_awake(self) -> int:
+        """Particles integrated in the next step: neither frozen nor asleep."""
+        return int(np.count_nonzero(~self._frozen & ~self.asleep[np.argsort(self._id_order())]))
+
+    @property
+    def sleep(self) -> Sleep | None:
+        """The sleeping criteria, or ``None`` (off)."""
+        return self._sleep
+
+    def wake_all(self) -> None:
+        """Wake every sleeping particle (from rest); quiet spells start again."""
+        self._asleep[:] = 0
+        self._calm[:] = 0
+        self._sleep_flag[:] = 0
+        self._moving[:] = 0
+        self._forces_valid = False
 
     @property
     def forces(self) -> np.ndarray:
@@ -469,7 +505,9 @@ class Simulation:
                      _xref=pos.copy(), _radius=radius, _mass=mass, _inv_mass=inv_mass,
                      _inv_inertia=inv_inertia, _body_mass=body_mass, _mtype=mtype, _frozen=fr,
                      _ids=new_ids, _wall_hist=np.zeros((n, nw, 3)),
-                     _wall_near=np.full(n, 255, np.uint8))
+                     _wall_near=np.full(n, 255, np.uint8), _asleep=np.zeros(n, np.uint8),
+                     _calm=np.zeros(n, np.int64), _sleep_flag=np.zeros(n, np.uint8),
+                     _moving=np.zeros(n, np.uint8))
         for name in self._PER_PARTICLE:
             setattr(self, name, np.ascontiguousarray(np.concatenate([getattr(self, name), extra[name]])))
         self._old_index = np.concatenate([self._old_index, np.full(n, -1, np.int64)])
@@ -565,6 +603,7 @@ class Simulation:
         keep[rows] = False
         self.removed_ids.extend(int(i) for i in self._ids[rows])
         self._permute(np.flatnonzero(keep))
+        self.wake_all()  # a removed grain may have carried sleeping ones
         self._list_valid = False
         self._forces_valid = False
 
@@ -579,6 +618,10 @@ class Simulation:
     def set_frozen(self, ids_or_mask, frozen: bool = True) -> None:
         """Freeze (velocities set to zero, no integration) or unfreeze particles."""
         rows = self._rows_of(ids_or_mask)
+        self._asleep[rows] = 0
+        self._calm[rows] = 0
+        self._sleep_flag[rows] = 0
+        self._moving[rows] = 0
         if frozen:
             self._frozen[rows] = True
             self._vel[rows] = 0.0
@@ -588,6 +631,7 @@ class Simulation:
         else:
             self._frozen[rows] = False
             self._forces_valid = False
+            self._list_valid = False  # the list leaves out pairs of two frozen particles
 
     # --------------------------------------------------------- neighbour list
     def _rebuild(self) -> None:
@@ -609,8 +653,8 @@ class Simulation:
             self._permute(np.argsort(key, kind="stable"))
         level, rmax = assign_levels(self._radius)
         build = build_neighbour_list if self._parallel() else build_neighbour_list_serial
-        self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries = build(
-            self._pos, self._radius, level, rmax, float(self._skin), self._box_lo, self._box_len,
+        self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries, self._t_rows = build(
+            self._pos, self._radius, self._frozen, level, rmax, float(self._skin), self._box_lo, self._box_len,
             self._periodic, self._ids, self._old_index, self._offsets, self._nbr, self._list_ids,
             self._hist)
         self._alloc_pair_scratch()
@@ -636,11 +680,18 @@ class Simulation:
         mu_spin = mu_w if (self._fluid is not None and self._fluid.drag_torque) else 0.0
         return (t, rho_w, mu_w, mu_spin)
 
+    def _sleep_arguments(self) -> tuple[float, int]:
+        """Squared quiet speed (m2/s2) and quiet steps of the kernels (0: sleeping off)."""
+        if self._sleep is None:
+            return 0.0, 0
+        u = self._sleep.speed_threshold(2.0 * float(self._radius.min()), float(np.linalg.norm(self._gravity)))
+        return u * u, self._sleep.steps(self._dt)
+
     def _compute_forces(self) -> None:
         t, rho_w, mu_w, mu_spin = self._kernel_args()
         kernel = compute_forces if self._parallel() else compute_forces_serial
         kernel(self._pos, self._vel, self._omega, self._force, self._torque, self._radius,
-               self._mass, self._inv_mass, self._body_mass, self._mtype, self._frozen,
+               self._mass, self._inv_mass, self._body_mass, self._mtype, self._frozen, self._asleep,
                self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries,
                self._pair_force, self._pair_nxft, self._pair_hd, t.ystar, t.gstar, t.damp,
                t.tratio, t.friction, self._wall_axis, self._wall_sign, self._wall_pos,
@@ -694,6 +745,7 @@ class Simulation:
         chunk_disp = np.zeros(nchunk)
         chunk_step = np.zeros(nchunk)
         parallel = self._parallel()
+        sleep_v2, sleep_steps = self._sleep_arguments()
         bar = output.Progress(steps, progress)
         pchunk = max(1, int(3e6 // max(self.n_particles, 1)))
         done = 0
@@ -711,8 +763,9 @@ class Simulation:
                     todo, start_at_force, self._dt, self._pos, self._vel, self._omega, self._force,
                     self._torque, self._xref, self._radius, self._mass, self._inv_mass,
                     self._inv_inertia, self._body_mass, self._mtype, self._frozen,
+                    self._asleep, self._calm, self._moving, self._sleep_flag, sleep_v2, sleep_steps,
                     self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries,
-                    self._pair_force, self._pair_nxft, self._pair_hd,
+                    self._t_rows, self._pair_force, self._pair_nxft, self._pair_hd,
                     t.ystar, t.gstar, t.damp, t.tratio, t.friction, self._wall_axis,
                     self._wall_sign, self._wall_pos, self._wall_hist, self._wall_near,
                     t.wall_ystar, t.wall_gstar, t.wall_damp, t.wall_tratio, t.wall_friction,
@@ -800,10 +853,20 @@ class Simulation:
             "dt": self._dt_user, "dt_fraction": self._dt_fraction, "skin": self._skin_user,
             "threads": self._threads, "sort_every": self._sort_every,
             "pair_restitution": pairs(self._pair_restitution), "pair_friction": pairs(self._pair_friction),
+            "sleep": None if self._sleep is None else self._sleep.to_dict(),
         }
 
     _STATE_ARRAYS = _PER_PARTICLE + ("_offsets", "_nbr", "_hist", "_list_ids", "_old_index",
-                                     "_t_offsets", "_t_entries")
+                                     "_t_offsets", "_t_entries", "_t_rows")
+
+    #: state arrays newer than the checkpoint format, rebuilt from the others
+    _ADDED_LATER = {
+        "asleep": lambda a: np.zeros(a["ids"].shape[0], np.uint8),
+        "calm": lambda a: np.zeros(a["ids"].shape[0], np.int64),
+        "sleep_flag": lambda a: np.zeros(a["ids"].shape[0], np.uint8),
+        "moving": lambda a: np.zeros(a["ids"].shape[0], np.uint8),
+        "t_rows": lambda a: (np.searchsorted(a["offsets"], a["t_entries"], side="right") - 1).astype(np.int32),
+    }
 
     def save_checkpoint(self, path) -> Path:
         """Write the full state (particles, lists, contact histories, counters) atomically.
@@ -833,11 +896,18 @@ class Simulation:
                   dt=cfg["dt"], dt_fraction=cfg["dt_fraction"], skin=cfg["skin"], threads=cfg["threads"],
                   wall_material=Material.from_dict(cfg["wall_material"]),
                   pair_restitution=unpair(cfg["pair_restitution"]), pair_friction=unpair(cfg["pair_friction"]),
-                  sort_every=cfg["sort_every"])
+                  sort_every=cfg["sort_every"],
+                  sleep=Sleep(**cfg["sleep"]) if cfg.get("sleep") else None)
         if sim._class_names != names:
             raise ValueError(f"{path}: class names {names} do not match the rebuilt {sim._class_names}")
         for name in cls._STATE_ARRAYS:
-            setattr(sim, name, np.ascontiguousarray(arrays[name.lstrip("_")]))
+            key = name.lstrip("_")
+            if key in arrays:
+                setattr(sim, name, np.ascontiguousarray(arrays[key]))
+            elif key in cls._ADDED_LATER:  # a checkpoint of an older version
+                setattr(sim, name, cls._ADDED_LATER[key](arrays))
+            else:
+                raise ValueError(f"{path}: checkpoint has no array {key!r}")
         st = meta["state"]
         sim._dt, sim._skin, sim._step = st["dt"], st["skin"], st["step"]
         sim._time_origin, sim._step_origin = st["time_origin"], st["step_origin"]

@@ -1,0 +1,75 @@
+"""Sleeping: settled particles stop costing (docs/design.md section 3).
+
+A particle that has come to rest is put to sleep: it is no longer integrated, and its pairs
+with other resting particles (asleep or frozen) are no longer evaluated; their tangential
+histories are kept.  Awake neighbours evaluate their pairs with it as usual: to them it is a
+grain at rest, like the frozen gravel.  Off unless ``Simulation(sleep=Sleep(...))``.
+
+Falling asleep.  An awake particle of diameter ``d`` is *quiet* after a step when
+
+    |v| < u_s   and   |omega| d/2 < u_s,        u_s = speed * sqrt(g d)
+
+(``speed`` a Froude number, ``g = |gravity|``, 9.81 m/s2 without gravity: one value serves
+0.2 mm fines and 1 cm gravel; ``d`` is the smallest diameter present, one threshold for
+all).  After ``time`` seconds of consecutive quiet steps it falls
+asleep: velocity, spin, force and torque are set to zero.  An unsupported grain cannot stay
+quiet that long (gravity changes its speed by ``g' time``), so only supported grains sleep.
+
+Waking.  A sleeping particle wakes (and starts from rest) after a step in which an awake
+particle of its Verlet list (within the cut-off plus the skin) is not quiet.  A woken grain
+is at rest, so it wakes its own neighbours only once it moves: the wake spreads as far as the
+disturbance does, as Chrono's and Box2D's sleeping, but without islands (a bed is one island,
+which would keep every grain awake while fines rain on it).
+
+What it cannot see: a change of load on a sleeping grain from grains that are themselves
+quiet (slow creep under a slowly growing load), and the loss of a support that leaves slower
+than ``u_s`` (a support that accelerates away wakes it).  Both are below the resolution the
+speed threshold sets; the pulse experiments' validation (``benchmarks/sleeping_check.py``)
+measures what sleeping changes.
+
+Every decision is taken per particle from the velocities at the end of a step and applied at
+the start of the next, so results are bit-identical for any thread count and across a
+checkpoint and restart.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+__all__ = ["Sleep"]
+
+
+@dataclass(frozen=True)
+class Sleep:
+    """Sleeping criteria (module doc).
+
+    Parameters
+    ----------
+    speed : float
+        Froude number of the quiet speed ``u_s = speed sqrt(g d)`` (and of the surface speed
+        of the spin).  Default 1e-3: 0.12 mm/s for a 1.5 mm fine, about 1/1000 of its
+        settling velocity in water and 1/50 of the pulse protocol's settling speed.
+    time : float, s
+        How long a particle must stay quiet before it falls asleep (default 0.05 s: about
+        4 ``sqrt(d/g)`` for a 1.5 mm fine, and hundreds of contact durations).
+    """
+
+    speed: float = 1.0e-3
+    time: float = 0.05
+
+    def __post_init__(self):
+        if not (math.isfinite(self.speed) and self.speed > 0):
+            raise ValueError(f"Sleep.speed = {self.speed!r} is invalid: must be a Froude number > 0")
+        if not (math.isfinite(self.time) and self.time > 0):
+            raise ValueError(f"Sleep.time = {self.time!r} is invalid: must be > 0 s")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def speed_threshold(self, diameter: float, gravity: float) -> float:
+        """``u_s`` (m/s) of a grain of ``diameter`` (m) under ``gravity`` (m/s2; 0: 9.81)."""
+        return self.speed * math.sqrt((gravity if gravity > 0 else 9.81) * diameter)
+
+    def steps(self, dt: float) -> int:
+        """Quiet steps before sleeping at time step ``dt`` (at least one)."""
+        return max(1, int(round(self.time / dt)))
