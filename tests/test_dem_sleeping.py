@@ -60,7 +60,7 @@ def test_frozen_frozen_pairs_are_not_in_the_neighbour_list():
 @pytest.fixture(scope="module")
 def settled():
     sim = pile(Sleep())
-    sim.run(duration=1.6)     # a grain rolling on the floor slows with tau = rho d^2/(30 mu) ~ 0.3 s
+    sim.run(duration=2.4)     # the last grains roll on the floor and slow with tau = rho d^2/(30 mu) ~ 0.3 s
     return sim
 
 
@@ -90,7 +90,7 @@ def test_a_falling_grain_wakes_the_pile_and_it_sleeps_again(settled):
     top = sim.positions[fines(sim), 2].max()
     new = sim.add_particles([[L / 2, L / 2, top + 3 * D]], D, material="fine", velocities=[[0, 0, -0.1]])
     awake = []
-    sim.run(duration=0.6, callback=lambda s: awake.append(s.n_awake), callback_interval=0.005)
+    sim.run(duration=1.0, callback=lambda s: awake.append(s.n_awake), callback_interval=0.005)
     assert max(awake) > 3                   # the impact woke neighbours, not only the grain
     assert awake[-1] == 0                   # ... and all fell asleep again
     z_new = sim.positions[sim.ids == new[0], 2][0]
@@ -101,7 +101,7 @@ def test_sleeping_changes_the_settled_pile_by_less_than_a_grain():
     results = {}
     for label, sleep in (("sleep", Sleep()), ("none", None)):
         sim = pile(sleep)
-        sim.run(duration=1.6)
+        sim.run(duration=2.4)
         z = sim.positions[fines(sim), 2]
         results[label] = (np.mean(z), np.sort(z)[-20:].mean(), sim.n_awake)
     (m_s, top_s, awake_s), (m_n, top_n, awake_n) = results["sleep"], results["none"]
@@ -138,5 +138,7 @@ def test_sleeping_runs_are_identical_on_one_and_two_threads():
 def test_sleep_validation():
     with pytest.raises(ValueError, match="Sleep.speed"):
         Sleep(speed=0.0)
+    with pytest.raises(ValueError, match="Sleep.wake"):
+        Sleep(wake=0.5)
     with pytest.raises(ValueError, match="sleep must be a Sleep"):
         Simulation(box=((0, 0, 0), (1, 1, 1)), sleep=True)

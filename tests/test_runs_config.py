@@ -225,3 +225,18 @@ def test_size_floor_moment_and_samples():
     assert d.min() >= floor and size_bounds("lognormal", d_m, sigma, t, floor) == (pytest.approx(floor), d_m * sigma ** t)
     with pytest.raises(ValueError, match="fines.d_min"):
         RunConfig({"fines.distribution": "lognormal", "fines.sigma": 1.5, "fines.d_min": 0.01})
+
+
+def test_engine_sleep_keys_reach_the_feeding_engine_only_and_stay_out_of_the_hash_while_off():
+    from bedsorting.dem import Sleep
+    from bedsorting.experiments.engine import make_simulation
+
+    base = RunConfig({"fines.size_ratio": 0.3})
+    assert base.hash == base.replace({"engine.sleep_time": 0.1}).hash   # off: its settings do not matter
+    on = base.replace({"engine.sleep": True, "engine.sleep_speed": 2e-3, "engine.sleep_time": 0.02})
+    assert on.hash != base.hash
+    assert make_simulation(on, "feed").sleep == Sleep(speed=2e-3, time=0.02, wake=10.0)
+    assert make_simulation(on, "bed").sleep is None          # beds are poured without sleeping
+    assert make_simulation(base, "feed").sleep is None
+    with pytest.raises(ValueError, match="engine.sleep = true needs engine.backend = 'native'"):
+        make_simulation(on.replace({"engine.backend": "lammps"}), "feed")

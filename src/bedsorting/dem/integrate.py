@@ -162,19 +162,73 @@ def _moving(i, vel, omega, radius, sleep_v2):
 
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
-def _woken(i, moving, offsets, nbr, t_offsets, t_rows):
-    """A sleeping ``i`` with a moving particle in its Verlet list."""
-    w = 0
-    for k in range(offsets[i], offsets[i + 1]):   # no early exit: a branch-free loop is 2.5x faster
-        w |= moving[nbr[k]]
+def _woken(i, moving, offsets, nbr, t_offsets, t_entries, t_rows, pair_hd):
+    """A sleeping ``i`` touching a moving particle (``pair_hd`` of a pair with an awake member
+    is this step's)."""
+    w = False
+    for k in range(offsets[i], offsets[i + 1]):   # no early exit: a branch-free loop is faster
+        w |= (moving[nbr[k]] != 0) & (pair_hd[k] >= 0.0)
     for q in range(t_offsets[i], t_offsets[i + 1]):
-        w |= moving[t_rows[q]]
-    return w != 0
+        w |= (moving[t_rows[q]] != 0) & (pair_hd[t_entries[q]] >= 0.0)
+    return w
+
+
+@njit(cache=True)
+def _apply_and_list(frozen, asleep, calm, moving, sleep_flag, vel, omega, force, torque,
+                    offsets, nbr, t_offsets, t_rows, mark, awake_idx, rows_idx, edge_idx, counts):
+    """Apply the pending sleep changes, then list, in ascending order, the awake particles
+    (``awake_idx``), the rows with an awake member in some entry (``rows_idx``: the pair
+    pass) and the sleepers with an awake Verlet neighbour (``edge_idx``: the candidates of
+    the wake test).
+    ``counts`` receives the three lengths.  Serial, O(N + entries of awake particles)."""
+    n = frozen.shape[0]
+    for i in range(n):
+        flag = sleep_flag[i]
+        if flag != 0:
+            sleep_flag[i] = 0
+            if flag == 1:
+                asleep[i] = 0
+                calm[i] = 0
+            else:
+                asleep[i] = 1
+                moving[i] = 0
+                for a in range(3):
+                    vel[i, a] = 0.0; omega[i, a] = 0.0
+                    force[i, a] = 0.0; torque[i, a] = 0.0
+        mark[i] = 0
+    na = 0
+    for i in range(n):
+        if frozen[i] or asleep[i] != 0:
+            continue
+        awake_idx[na] = i
+        na += 1
+        mark[i] |= 1                                   # its own row
+        for k in range(offsets[i], offsets[i + 1]):
+            j = nbr[k]
+            if asleep[j] != 0:
+                mark[j] |= 2                           # a sleeper beside an awake grain
+        for q in range(t_offsets[i], t_offsets[i + 1]):
+            j = t_rows[q]
+            mark[j] |= 1                               # a row with an entry of i
+            if asleep[j] != 0:
+                mark[j] |= 2
+    nr = 0
+    ne = 0
+    for i in range(n):
+        if mark[i] & 1:
+            rows_idx[nr] = i
+            nr += 1
+        if mark[i] & 2:
+            edge_idx[ne] = i
+            ne += 1
+    counts[0] = na
+    counts[1] = nr
+    counts[2] = ne
 
 
 def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xref,
                   radius, mass, inv_mass, inv_inertia, body_mass, mtype, frozen,
-                  asleep, calm, moving, sleep_flag, sleep_v2, sleep_steps,
+                  asleep, calm, moving, sleep_flag, sleep_v2, wake_v2, sleep_steps,
                   offsets, nbr, hist, t_offsets, t_entries, t_rows, pair_force, pair_nxft, pair_hd,
                   p_ystar, p_gstar, p_damp, p_tratio, p_mu,
                   wall_axis, wall_sign, wall_pos, wall_hist, wall_near,
@@ -189,41 +243,40 @@ def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xr
     displacement of a particle in one step (m).  Compiled twice: :func:`run_steps`
     (threaded) and :func:`run_steps_serial` (one thread, for small systems).
 
-    Sleeping (:mod:`.sleeping`, on when ``sleep_steps > 0``): at its final kick an awake
-    particle records whether it moves (``moving``) and counts its quiet steps (``calm``);
-    after the kicks, a sleeping particle with a moving particle in its Verlet list is
-    flagged to wake.  Changes go to ``sleep_flag`` and are applied at the start of the
-    particle's next drift, so every decision reads one step's state and the order of threads
-    does not matter.  A particle falling asleep has its velocity, spin, force and torque set
-    to zero; a waking one starts from rest.
+    The passes run over compact lists (awake particles, rows of the pair pass, wake
+    candidates; :func:`_apply_and_list`), so resting particles cost nothing.  Sleeping (:mod:`.sleeping`, on when ``sleep_steps > 0``): at
+    its final kick an awake particle counts its quiet steps (``calm``: below the quiet speed,
+    ``sleep_v2`` squared) and records whether it moves fast enough to wake a grain it touches
+    (``moving``: ``wake_v2``); then a sleeper touching such a particle is flagged to wake.  Changes go to ``sleep_flag`` and are applied after the step, when the
+    lists are rebuilt; every decision reads one step's state, and no pass depends on the
+    order of its particles, so results do not depend on the thread count.  A particle
+    falling asleep has its velocity, spin, force and torque set to zero; a waking one starts
+    from rest.
     """
     n = pos.shape[0]
     dtf = 0.5 * dt
     nchunk = chunk_disp.shape[0]
-    csize = (n + nchunk - 1) // nchunk
     max_step2 = 0.0
     lim2 = half_skin * half_skin
+    mark = np.empty(n, np.uint8)
+    awake_idx = np.empty(n, np.int32)
+    rows_idx = np.empty(n, np.int32)
+    edge_idx = np.empty(n, np.int32)
+    counts = np.zeros(3, np.int64)
+    _apply_and_list(frozen, asleep, calm, moving, sleep_flag, vel, omega, force, torque,
+                    offsets, nbr, t_offsets, t_rows, mark, awake_idx, rows_idx, edge_idx, counts)
     for s in range(nsteps):
+        na = counts[0]
+        nr = counts[1]
+        ne = counts[2]
         if not (s == 0 and start_at_force):
-            # pending sleep changes, initial_integrate + displacement check
+            # initial_integrate + displacement check
+            csize = (na + nchunk - 1) // nchunk
             for c in prange(nchunk):
                 dmax = 0.0
                 smax = 0.0
-                for i in range(c * csize, min(n, (c + 1) * csize)):
-                    flag = sleep_flag[i]
-                    if flag != 0:
-                        sleep_flag[i] = 0
-                        if flag == 1:
-                            asleep[i] = 0
-                            calm[i] = 0
-                        else:
-                            asleep[i] = 1
-                            moving[i] = 0
-                            for a in range(3):
-                                vel[i, a] = 0.0; omega[i, a] = 0.0
-                                force[i, a] = 0.0; torque[i, a] = 0.0
-                    if frozen[i] or asleep[i] != 0:
-                        continue
+                for a in range(c * csize, min(na, (c + 1) * csize)):
+                    i = awake_idx[a]
                     im = dtf * inv_mass[i]
                     vx = vel[i, 0] + im * force[i, 0]
                     vy = vel[i, 1] + im * force[i, 1]
@@ -256,13 +309,12 @@ def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xr
             if dmax > lim2:
                 return s, STATUS_REBUILD, math.sqrt(max_step2)
         # forces at the new positions (pair pass), then gather + final_integrate
-        for i in prange(n):
-            _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep, offsets,
-                      nbr, hist, pair_force, pair_nxft, pair_hd, p_ystar, p_gstar, p_damp, p_tratio,
-                      p_mu, box_len, periodic, dt, True)
-        for i in prange(n):
-            if frozen[i] or asleep[i] != 0:
-                continue
+        for r in prange(nr):
+            _pair_row(rows_idx[r], pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep,
+                      offsets, nbr, hist, pair_force, pair_nxft, pair_hd, p_ystar, p_gstar, p_damp,
+                      p_tratio, p_mu, box_len, periodic, dt, True)
+        for a in prange(na):
+            i = awake_idx[a]
             fx, fy, fz, tx, ty, tz = _gather(
                 i, pos, vel, omega, radius, mass, mtype, offsets, t_offsets, t_entries,
                 pair_force, pair_nxft, pair_hd, wall_axis, wall_sign, wall_pos, wall_hist,
@@ -279,18 +331,32 @@ def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xr
             omega[i, 1] += ii * ty
             omega[i, 2] += ii * tz
             if sleep_steps > 0:
+                moving[i] = 1 if _moving(i, vel, omega, radius, wake_v2) else 0
                 if _moving(i, vel, omega, radius, sleep_v2):
-                    moving[i] = 1
                     calm[i] = 0
                 else:
-                    moving[i] = 0
                     calm[i] += 1
                     if calm[i] >= sleep_steps:
                         sleep_flag[i] = 2
         if sleep_steps > 0:
-            for i in prange(n):
-                if asleep[i] != 0 and _woken(i, moving, offsets, nbr, t_offsets, t_rows):
+            for e in prange(ne):
+                i = edge_idx[e]
+                if _woken(i, moving, offsets, nbr, t_offsets, t_entries, t_rows, pair_hd):
                     sleep_flag[i] = 1
+            changed = False
+            for a in range(na):
+                if sleep_flag[awake_idx[a]] != 0:
+                    changed = True
+                    break
+            if not changed:
+                for e in range(ne):
+                    if sleep_flag[edge_idx[e]] != 0:
+                        changed = True
+                        break
+            if changed:
+                _apply_and_list(frozen, asleep, calm, moving, sleep_flag, vel, omega, force, torque,
+                                offsets, nbr, t_offsets, t_rows, mark, awake_idx, rows_idx, edge_idx,
+                                counts)
     return nsteps, STATUS_DONE, math.sqrt(max_step2)
 
 

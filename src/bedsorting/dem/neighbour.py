@@ -127,6 +127,17 @@ def _range(p, cut, lo, cell, n, periodic):
     return a, b
 
 
+@njit(cache=True, inline="always")
+def _wrap(c, n):
+    """``c % n`` for ``c`` in ``[-n, 2n)`` (a cell index at most one box length outside),
+    without an integer division."""
+    if c < 0:
+        return c + n
+    if c >= n:
+        return c - n
+    return c
+
+
 @njit(cache=True)
 def _search(i, lv_first, lv_last, pos, radius, frozen, rmax, skin, box_len, periodic,
             g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start):
@@ -147,12 +158,12 @@ def _search(i, lv_first, lv_last, pos, radius, frozen, rmax, skin, box_len, peri
         az0, az1 = _range(zi, cut, g_lo[lv, 2], g_cell[lv, 2], g_n[lv, 2], pz)
         nx = g_n[lv, 0]; ny = g_n[lv, 1]; nz = g_n[lv, 2]
         for cz in range(az0, az1 + 1):
-            kz = cz % nz if pz else cz
+            kz = _wrap(cz, nz) if pz else cz
             for cy in range(ay0, ay1 + 1):
-                ky = cy % ny if py else cy
+                ky = _wrap(cy, ny) if py else cy
                 base = g_off[lv] + (kz * ny + ky) * nx
                 for cx in range(ax0, ax1 + 1):
-                    kx = cx % nx if px else cx
+                    kx = _wrap(cx, nx) if px else cx
                     c = base + kx
                     for s in range(cell_start[c], cell_start[c + 1]):
                         j = cell_items[s]

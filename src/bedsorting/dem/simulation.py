@@ -38,6 +38,12 @@ __all__ = ["Simulation", "Contacts"]
 
 _CLASS_OF_NAME = {"gravel": GRAVEL, "fine": FINE}
 
+#: Default Verlet skin, as a fraction of the smallest diameter; larger with sleeping, where
+#: the list's resting entries cost nothing and the rebuilds, paid by every grain, are what
+#: the skin buys down (the d/D 0.15 pulse state of benchmarks/sleeping_check.py: 0.4 d took
+#: 0.6-0.8x the step time of 0.2 d, 0.6 d no less than 0.4 d)
+SKIN, SKIN_SLEEPING = 0.2, 0.4
+
 #: Below this many particles the step loop runs on one thread (starting threads every
 #: pass would cost more than it saves); results are bit-identical either way.
 SERIAL_BELOW = 1000
@@ -107,7 +113,7 @@ class Simulation:
         Fraction of the Rayleigh time for the automatic step (default 0.1).
     skin : float, m, optional
         Verlet skin.  Default: 0.2 times the smallest diameter present (the LAMMPS peer
-        uses 2 mm for 1 cm grains).  The list is rebuilt when any particle moved more than
+        uses 2 mm for 1 cm grains), 0.4 times with ``sleep``.  The list is rebuilt when any particle moved more than
         ``skin/2``; a warning is issued when a particle moves more than ``skin/2`` in one
         step.
     threads : int, optional
@@ -573,7 +579,7 @@ class Simulation:
                 self._time_origin, self._step_origin = self.time, self._step
                 self._dt = dt
         if self._skin_user is None:
-            skin = 0.2 * 2.0 * float(self._radius.min())
+            skin = (SKIN_SLEEPING if self._sleep is not None else SKIN) * 2.0 * float(self._radius.min())
             if self._skin is None or skin < self._skin:
                 self._skin = skin
 
@@ -763,7 +769,8 @@ class Simulation:
                     todo, start_at_force, self._dt, self._pos, self._vel, self._omega, self._force,
                     self._torque, self._xref, self._radius, self._mass, self._inv_mass,
                     self._inv_inertia, self._body_mass, self._mtype, self._frozen,
-                    self._asleep, self._calm, self._moving, self._sleep_flag, sleep_v2, sleep_steps,
+                    self._asleep, self._calm, self._moving, self._sleep_flag, sleep_v2,
+                    sleep_v2 * self._sleep.wake ** 2 if self._sleep is not None else 0.0, sleep_steps,
                     self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries,
                     self._t_rows, self._pair_force, self._pair_nxft, self._pair_hd,
                     t.ystar, t.gstar, t.damp, t.tratio, t.friction, self._wall_axis,

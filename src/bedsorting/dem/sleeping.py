@@ -15,15 +15,19 @@ all).  After ``time`` seconds of consecutive quiet steps it falls
 asleep: velocity, spin, force and torque are set to zero.  An unsupported grain cannot stay
 quiet that long (gravity changes its speed by ``g' time``), so only supported grains sleep.
 
-Waking.  A sleeping particle wakes (and starts from rest) after a step in which an awake
-particle of its Verlet list (within the cut-off plus the skin) is not quiet.  A woken grain
-is at rest, so it wakes its own neighbours only once it moves: the wake spreads as far as the
-disturbance does, as Chrono's and Box2D's sleeping, but without islands (a bed is one island,
-which would keep every grain awake while fines rain on it).
+Waking.  A sleeping particle wakes (and starts from rest) after a step in which it touches
+a particle faster than ``wake * u_s``: a grain landing on it, or a support starting to move
+(at that speed a contact's overlap of a micrometre takes hundreds of steps to open, so a
+support that leaves is seen while it still touches).  For one step the sleeper meets the
+newcomer as a grain at rest.  A woken grain starts at rest and wakes the grains it touches
+only if it then moves faster than ``wake * u_s``: the wake spreads as far as the disturbance
+does, as Chrono's and Box2D's sleeping, but without islands (a bed is one island, which
+would keep every grain awake while fines rain on it).  The margin ``wake`` between the two
+speeds keeps the creep of woken grains re-seating themselves from waking a whole pile (with
+``wake = 1`` one 2 mm fine landing on a pile of 200 woke 194 of them).
 
 What it cannot see: a change of load on a sleeping grain from grains that are themselves
-quiet (slow creep under a slowly growing load), and the loss of a support that leaves slower
-than ``u_s`` (a support that accelerates away wakes it).  Both are below the resolution the
+quiet (slow creep under a slowly growing load).  Both are below the resolution the
 speed threshold sets; the pulse experiments' validation (``benchmarks/sleeping_check.py``)
 measures what sleeping changes.
 
@@ -52,16 +56,22 @@ class Sleep:
     time : float, s
         How long a particle must stay quiet before it falls asleep (default 0.05 s: about
         4 ``sqrt(d/g)`` for a 1.5 mm fine, and hundreds of contact durations).
+    wake : float
+        A sleeper wakes when it touches a grain faster than ``wake`` times the quiet speed
+        (default 10: 1.2 mm/s for a 1.5 mm fine, about 1/100 of its settling velocity).
     """
 
     speed: float = 1.0e-3
     time: float = 0.05
+    wake: float = 10.0
 
     def __post_init__(self):
         if not (math.isfinite(self.speed) and self.speed > 0):
             raise ValueError(f"Sleep.speed = {self.speed!r} is invalid: must be a Froude number > 0")
         if not (math.isfinite(self.time) and self.time > 0):
             raise ValueError(f"Sleep.time = {self.time!r} is invalid: must be > 0 s")
+        if not (math.isfinite(self.wake) and self.wake >= 1):
+            raise ValueError(f"Sleep.wake = {self.wake!r} is invalid: must be >= 1 (times the quiet speed)")
 
     def to_dict(self) -> dict:
         return asdict(self)

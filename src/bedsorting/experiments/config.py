@@ -234,6 +234,16 @@ SCHEMA: tuple[Key, ...] = (
     _k("engine.dt_fraction", float, 0.1, "", "Fraction of the Rayleigh time used as time step.",
        lo=0.0, hi=0.5, lo_open=True),
     _k("engine.skin", float, 0.0, "m", "Verlet skin (0: the engine's default).", lo=0.0),
+    _k("engine.sleep", bool, False, "", "Put settled fines to sleep during feeding (bedsorting.dem.sleeping: "
+       "not integrated, their pairs with other resting grains not evaluated, woken when a neighbour "
+       "moves); native engine only. Out of the hash while off.", hash_default=False),
+    _k("engine.sleep_speed", float, 1.0e-3, "", "Froude number of the quiet speed of sleeping, "
+       "u_s = engine.sleep_speed sqrt(g d) of the smallest grain (hashed only with engine.sleep on).",
+       lo=0.0, lo_open=True),
+    _k("engine.sleep_time", float, 0.05, "s", "How long a grain stays quiet before it falls asleep "
+       "(hashed only with engine.sleep on).", lo=0.0, lo_open=True),
+    _k("engine.sleep_wake", float, 10.0, "", "A sleeper wakes when it touches a grain faster than this "
+       "many quiet speeds (hashed only with engine.sleep on).", lo=1.0),
     _k("engine.backend", str, "native", "", "Engine of the feeding phase: 'native' (bedsorting.dem) or 'lammps' "
        "(LAMMPS through its Python module, extra [lammps]; experiments.lammps_engine, same runner and run "
        "folder). The bed is always built by the native engine. Out of the hash while 'native'.",
@@ -469,7 +479,10 @@ class RunConfig:
     def _in_use(self, dotted: str) -> bool:
         """False for keys that cannot change the run: the pulse protocol's keys (and
         ``fines.protocol`` itself) when fines arrive continuously, so configurations written
-        before the protocol existed keep their hash."""
+        before the protocol existed keep their hash; the sleeping settings while
+        ``engine.sleep`` is off."""
+        if dotted.startswith("engine.sleep_") and not self._values["engine.sleep"]:
+            return False
         if self._values["fines.protocol"] == "continuous":
             return not (dotted == "fines.protocol" or dotted.startswith("pulses."))
         return True

@@ -71,13 +71,17 @@ def make_simulation(cfg: RunConfig, phase: str):
     """A new, empty Simulation for ``phase`` = 'bed' (pouring) or 'feed' (fine feeding).
 
     The feeding phase runs on LAMMPS when ``engine.backend`` is 'lammps'; the bed is always
-    poured and settled by our engine.
+    poured and settled by our engine, without sleeping (``engine.sleep`` acts on feeding).
     """
     if phase == "feed" and cfg["engine.backend"] == "lammps":
         from bedsorting.experiments.lammps_engine import LammpsSimulation
 
+        if cfg["engine.sleep"]:
+            raise ValueError("engine.sleep = true needs engine.backend = 'native' (LAMMPS has no sleeping); "
+                             "set engine.sleep = false to feed on LAMMPS")
+
         return LammpsSimulation(cfg)
-    from bedsorting.dem import Fluid, Material, Simulation
+    from bedsorting.dem import Fluid, Material, Simulation, Sleep
 
     material = Material(density=cfg["material.density"], youngs_modulus=cfg["material.youngs_modulus"],
                         poisson_ratio=cfg["material.poisson_ratio"], friction=cfg["material.friction"],
@@ -90,6 +94,8 @@ def make_simulation(cfg: RunConfig, phase: str):
         periodic=(cfg["domain.periodic_x"], cfg["domain.periodic_y"]), walls=walls_of(cfg, phase),
         gravity=GRAVITY, fluid=fluid, dt=time_step(cfg, phase),
         skin=cfg["engine.skin"] or None, threads=cfg["run.threads"] or None,
+        sleep=Sleep(speed=cfg["engine.sleep_speed"], time=cfg["engine.sleep_time"], wake=cfg["engine.sleep_wake"])
+        if (phase == "feed" and cfg["engine.sleep"]) else None,
     )
 
 
