@@ -137,16 +137,21 @@ def _figure(rows, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(rows), figsize=(3.2 * len(rows), 3.2), squeeze=False, sharey=True)
-    for ax, (c, off, on, *_rest) in zip(axes[0], rows):
+    ncol = min(4, len(rows))
+    nrow = -(-len(rows) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.9 * nrow), squeeze=False, sharey=True)
+    for ax in axes.flat[len(rows):]:
+        ax.set_visible(False)
+    for ax, (c, off, on, *_rest) in zip(axes.flat, rows):
         for run, style, label in ((off, "-", "no sleeping"), (on, "--", "sleeping")):
             x = np.arange(1, len(run["cum"]) + 1)
             for k, (name, colour) in enumerate(zip(("surface", "subsurface", "top"), ("C0", "C1", "C2"))):
                 ax.plot(x, run["cum"][:, k], style, color=colour, label=f"{name}, {label}")
         ax.set_title(f"d/D {c[0]:g}, bed {c[1]}")
         ax.set_xlabel("pulse")
-    axes[0][0].set_ylabel("cumulative share of the arrived fines")
-    axes[0][-1].legend(fontsize=6)
+    for row in axes:
+        row[0].set_ylabel("cumulative share of arrived fines")
+    axes.flat[0].legend(fontsize=6)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)

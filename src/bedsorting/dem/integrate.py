@@ -196,6 +196,20 @@ def _apply_and_list(frozen, asleep, calm, moving, sleep_flag, vel, omega, force,
                     vel[i, a] = 0.0; omega[i, a] = 0.0
                     force[i, a] = 0.0; torque[i, a] = 0.0
         mark[i] = 0
+    n_asleep = 0
+    for i in range(n):
+        n_asleep += asleep[i]
+    if n_asleep == 0:          # nobody asleep: every row, no wake candidates (no entry scan)
+        na = 0
+        for i in range(n):
+            rows_idx[i] = i
+            if not frozen[i]:
+                awake_idx[na] = i
+                na += 1
+        counts[0] = na
+        counts[1] = n
+        counts[2] = 0
+        return
     na = 0
     for i in range(n):
         if frozen[i] or asleep[i] != 0:
