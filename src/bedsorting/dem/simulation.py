@@ -346,15 +346,13 @@ class Simulation:
 
     @property
     def asleep(self) -> np.ndarray:
-        """(N,) bool: particles asleep (:mod:`.sleeping`; a change decided in the last step
-        counts as made)."""
-        state = np.where(self._sleep_flag == 0, self._asleep, self._sleep_flag == 2)
-        return state[self._id_order()].astype(np.bool_)
+        """(N,) bool: particles asleep (:mod:`.sleeping`)."""
+        return self._asleep[self._id_order()].astype(np.bool_)
 
     @property
     def n_awake(self) -> int:
         """Particles integrated in the next step: neither frozen nor asleep."""
-        return int(np.count_nonzero(~self._frozen & ~self.asleep[np.argsort(self._id_order())]))
+        return int(np.count_nonzero(~self._frozen & (self._asleep == 0)))
 
     @property
     def sleep(self) -> Sleep | None:

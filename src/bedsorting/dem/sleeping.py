@@ -31,8 +31,8 @@ quiet (slow creep under a slowly growing load).  Both are below the resolution t
 speed threshold sets; the pulse experiments' validation (``benchmarks/sleeping_check.py``)
 measures what sleeping changes.
 
-Every decision is taken per particle from the velocities at the end of a step and applied at
-the start of the next, so results are bit-identical for any thread count and across a
+Every decision is taken per particle from the velocities and contacts at the end of a step
+and applied after it, so results are bit-identical for any thread count and across a
 checkpoint and restart.
 """
 from __future__ import annotations
