@@ -40,8 +40,8 @@ _CLASS_OF_NAME = {"gravel": GRAVEL, "fine": FINE}
 
 #: Default Verlet skin, as a fraction of the smallest diameter; larger with sleeping, where
 #: the list's resting entries cost nothing and the rebuilds, paid by every grain, are what
-#: the skin buys down (the d/D 0.15 pulse state of benchmarks/sleeping_check.py: 0.4 d took
-#: 0.6-0.8x the step time of 0.2 d, 0.6 d no less than 0.4 d)
+#: the skin buys down (measured on the state of a d/D 0.15 closure-saturation run at t = 24 s,
+#: 5,923 grains, ~250 awake: 0.4 d took 0.6-0.8x the step time of 0.2 d, 0.6 d no less)
 SKIN, SKIN_SLEEPING = 0.2, 0.4
 
 #: Below this many particles the step loop runs on one thread (starting threads every
