@@ -153,12 +153,12 @@ def _gather(i, pos, vel, omega, radius, mass, mtype, offsets, t_offsets, t_entri
 
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
-def _moving(i, vel, omega, radius, sleep_v2):
-    """Faster than the quiet speed, by velocity or by the surface speed of its spin."""
+def _speed2(i, vel, omega, radius):
+    """The larger of the squared speed and the squared surface speed of the spin of ``i``."""
     v2 = vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2]
     w2 = (omega[i, 0] * omega[i, 0] + omega[i, 1] * omega[i, 1] + omega[i, 2] * omega[i, 2]) * (
         radius[i] * radius[i])
-    return v2 >= sleep_v2 or w2 >= sleep_v2
+    return max(v2, w2)
 
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
@@ -242,7 +242,7 @@ def _apply_and_list(frozen, asleep, calm, moving, sleep_flag, vel, omega, force,
 
 def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xref,
                   radius, mass, inv_mass, inv_inertia, body_mass, mtype, frozen,
-                  asleep, calm, moving, sleep_flag, sleep_v2, wake_v2, sleep_steps,
+                  asleep, calm, sleep_v2, wake_v2, sleep_steps,
                   offsets, nbr, hist, t_offsets, t_entries, t_rows, pair_force, pair_nxft, pair_hd,
                   p_ystar, p_gstar, p_damp, p_tratio, p_mu,
                   wall_axis, wall_sign, wall_pos, wall_hist, wall_near,
@@ -258,20 +258,23 @@ def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xr
     (threaded) and :func:`run_steps_serial` (one thread, for small systems).
 
     The passes run over compact lists (awake particles, rows of the pair pass, wake
-    candidates; :func:`_apply_and_list`), so resting particles cost nothing.  Sleeping (:mod:`.sleeping`, on when ``sleep_steps > 0``): at
-    its final kick an awake particle counts its quiet steps (``calm``: below the quiet speed,
-    ``sleep_v2`` squared) and records whether it moves fast enough to wake a grain it touches
-    (``moving``: ``wake_v2``); then a sleeper touching such a particle is flagged to wake.  Changes go to ``sleep_flag`` and are applied after the step, when the
-    lists are rebuilt; every decision reads one step's state, and no pass depends on the
-    order of its particles, so results do not depend on the thread count.  A particle
-    falling asleep has its velocity, spin, force and torque set to zero; a waking one starts
-    from rest.
+    candidates; :func:`_apply_and_list`), so resting particles cost nothing.  Sleeping
+    (:mod:`.sleeping`, on when ``sleep_steps > 0``): at its final kick an awake particle
+    counts its quiet steps (``calm``: below the quiet speed, ``sleep_v2`` squared) and marks
+    whether it moves fast enough to wake a grain it touches (``wake_v2``); then a sleeper
+    touching such a particle is flagged to wake.  The changes of a step are applied after
+    it, when the lists are rebuilt; every decision reads one step's state, and no pass
+    depends on the order of its particles, so results do not depend on the thread count.  A
+    particle falling asleep has its velocity, spin, force and torque set to zero; a waking
+    one starts from rest.
     """
     n = pos.shape[0]
     dtf = 0.5 * dt
     nchunk = chunk_disp.shape[0]
     max_step2 = 0.0
     lim2 = half_skin * half_skin
+    moving = np.zeros(n, np.uint8)         # this step's: set at the kick of every awake grain
+    sleep_flag = np.zeros(n, np.uint8)     # changes decided in a step, applied after it
     mark = np.empty(n, np.uint8)
     awake_idx = np.empty(n, np.int32)
     rows_idx = np.empty(n, np.int32)
@@ -345,8 +348,9 @@ def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xr
             omega[i, 1] += ii * ty
             omega[i, 2] += ii * tz
             if sleep_steps > 0:
-                moving[i] = 1 if _moving(i, vel, omega, radius, wake_v2) else 0
-                if _moving(i, vel, omega, radius, sleep_v2):
+                s2 = _speed2(i, vel, omega, radius)
+                moving[i] = 1 if s2 >= wake_v2 else 0
+                if s2 >= sleep_v2:
                     calm[i] = 0
                 else:
                     calm[i] += 1

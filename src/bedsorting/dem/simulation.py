@@ -251,7 +251,6 @@ class Simulation:
         self._inv_inertia = np.zeros(n); self._body_mass = np.zeros(n)
         self._mtype = np.zeros(n, np.int32); self._frozen = np.zeros(n, np.bool_)
         self._asleep = np.zeros(n, np.uint8); self._calm = np.zeros(n, np.int64)
-        self._sleep_flag = np.zeros(n, np.uint8); self._moving = np.zeros(n, np.uint8)
         self._ids = np.zeros(n, np.int64)
         self._wall_hist = np.zeros((n, nw, 3))
         self._wall_near = np.full(n, 255, np.uint8)
@@ -275,7 +274,7 @@ class Simulation:
 
     _PER_PARTICLE = ("_pos", "_vel", "_omega", "_force", "_torque", "_xref", "_radius", "_mass",
                      "_inv_mass", "_inv_inertia", "_body_mass", "_mtype", "_frozen", "_ids",
-                     "_wall_hist", "_wall_near", "_asleep", "_calm", "_sleep_flag", "_moving")
+                     "_wall_hist", "_wall_near", "_asleep", "_calm")
 
     def _permute(self, index: np.ndarray) -> None:
         """Keep/reorder particle rows: new row ``p`` is old row ``index[p]``."""
@@ -363,8 +362,6 @@ class Simulation:
         """Wake every sleeping particle (from rest); quiet spells start again."""
         self._asleep[:] = 0
         self._calm[:] = 0
-        self._sleep_flag[:] = 0
-        self._moving[:] = 0
         self._forces_valid = False
 
     @property
@@ -510,8 +507,7 @@ class Simulation:
                      _inv_inertia=inv_inertia, _body_mass=body_mass, _mtype=mtype, _frozen=fr,
                      _ids=new_ids, _wall_hist=np.zeros((n, nw, 3)),
                      _wall_near=np.full(n, 255, np.uint8), _asleep=np.zeros(n, np.uint8),
-                     _calm=np.zeros(n, np.int64), _sleep_flag=np.zeros(n, np.uint8),
-                     _moving=np.zeros(n, np.uint8))
+                     _calm=np.zeros(n, np.int64))
         for name in self._PER_PARTICLE:
             setattr(self, name, np.ascontiguousarray(np.concatenate([getattr(self, name), extra[name]])))
         self._old_index = np.concatenate([self._old_index, np.full(n, -1, np.int64)])
@@ -624,8 +620,6 @@ class Simulation:
         rows = self._rows_of(ids_or_mask)
         self._asleep[rows] = 0
         self._calm[rows] = 0
-        self._sleep_flag[rows] = 0
-        self._moving[rows] = 0
         if frozen:
             self._frozen[rows] = True
             self._vel[rows] = 0.0
@@ -684,12 +678,12 @@ class Simulation:
         mu_spin = mu_w if (self._fluid is not None and self._fluid.drag_torque) else 0.0
         return (t, rho_w, mu_w, mu_spin)
 
-    def _sleep_arguments(self) -> tuple[float, int]:
-        """Squared quiet speed (m2/s2) and quiet steps of the kernels (0: sleeping off)."""
+    def _sleep_arguments(self) -> tuple[float, float, int]:
+        """Squared quiet and wake speeds (m2/s2) and quiet steps of the kernels (0: sleeping off)."""
         if self._sleep is None:
-            return 0.0, 0
+            return 0.0, 0.0, 0
         u = self._sleep.speed_threshold(2.0 * float(self._radius.min()), float(np.linalg.norm(self._gravity)))
-        return u * u, self._sleep.steps(self._dt)
+        return u * u, (self._sleep.wake * u) ** 2, self._sleep.steps(self._dt)
 
     def _compute_forces(self) -> None:
         t, rho_w, mu_w, mu_spin = self._kernel_args()
@@ -749,7 +743,7 @@ class Simulation:
         chunk_disp = np.zeros(nchunk)
         chunk_step = np.zeros(nchunk)
         parallel = self._parallel()
-        sleep_v2, sleep_steps = self._sleep_arguments()
+        sleep_v2, wake_v2, sleep_steps = self._sleep_arguments()
         bar = output.Progress(steps, progress)
         pchunk = max(1, int(3e6 // max(self.n_particles, 1)))
         done = 0
@@ -767,8 +761,7 @@ class Simulation:
                     todo, start_at_force, self._dt, self._pos, self._vel, self._omega, self._force,
                     self._torque, self._xref, self._radius, self._mass, self._inv_mass,
                     self._inv_inertia, self._body_mass, self._mtype, self._frozen,
-                    self._asleep, self._calm, self._moving, self._sleep_flag, sleep_v2,
-                    sleep_v2 * self._sleep.wake ** 2 if self._sleep is not None else 0.0, sleep_steps,
+                    self._asleep, self._calm, sleep_v2, wake_v2, sleep_steps,
                     self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries,
                     self._t_rows, self._pair_force, self._pair_nxft, self._pair_hd,
                     t.ystar, t.gstar, t.damp, t.tratio, t.friction, self._wall_axis,
@@ -868,8 +861,6 @@ class Simulation:
     _ADDED_LATER = {
         "asleep": lambda a: np.zeros(a["ids"].shape[0], np.uint8),
         "calm": lambda a: np.zeros(a["ids"].shape[0], np.int64),
-        "sleep_flag": lambda a: np.zeros(a["ids"].shape[0], np.uint8),
-        "moving": lambda a: np.zeros(a["ids"].shape[0], np.uint8),
         "t_rows": lambda a: (np.searchsorted(a["offsets"], a["t_entries"], side="right") - 1).astype(np.int32),
     }
 
