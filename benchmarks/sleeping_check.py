@@ -15,11 +15,14 @@ The yardstick is the DEM's own bed-to-bed spread at that ratio (the reference ru
 beds, as ``benchmarks/bed_spread.py``): a run with sleeping is another trajectory of the same
 bed, so it passes when it differs from the run without sleeping by no more than two beds
 differ.  Cases given with ``--side-by-side`` are also rerun without sleeping in ``--out``/off,
-concurrently with their sleeping run, so the speed ratio is measured at one load.  Run folders
-resume; a figure of the cumulative split per pulse goes to ``--out``/sleeping_check.png.
+concurrently with their sleeping run, so the speed ratio is measured at one load.  ``--set
+KEY=VALUE`` changes the sleeping runs' configuration (e.g. ``engine.sleep_speed=0.003`` for a
+threshold study); their folders then go to ``--out``/on-<the settings>, so runs of different
+settings never mix.  Run folders resume; a figure of the cumulative split per pulse goes to
+``--out``/sleeping_check.png.
 
     python benchmarks/sleeping_check.py --reference PIPELINE_DIR --out runs/sleeping-check \\
-        --cases 0.45:1,2 0.3:1,2 0.2:1,2 --side-by-side 0.3:1 --jobs 2
+        --cases 0.45:1,2 0.3:1,2 0.2:1,2 --side-by-side 0.3:1 --jobs 2 [--set engine.sleep_speed=0.003]
 """
 from __future__ import annotations
 
@@ -56,12 +59,29 @@ def reference_runs(folder: Path) -> dict[tuple[float, int], Path]:
     return found
 
 
-def one_run(ref: str, out: str, sleep: bool) -> float:
-    """Run the reference folder's configuration (with or without sleeping) in ``out``; wall s."""
+def parse_settings(items: list[str]) -> dict:
+    """``KEY=VALUE`` overrides (TOML values) of the sleeping runs; only ``engine.sleep_*`` keys."""
+    import tomllib
+
+    out = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or not key.startswith("engine.sleep_"):
+            raise SystemExit(f"--set {item!r}: expected engine.sleep_<name>=VALUE, e.g. engine.sleep_speed=0.003")
+        out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
+    return out
+
+
+def one_run(ref: str, out: str, sleep: bool, settings: dict | None = None) -> float:
+    """Run the reference folder's configuration (with or without sleeping; ``settings``
+    override the sleeping keys) in ``out``; wall s."""
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     from bedsorting.experiments import load_config, run
 
-    cfg = load_config(str(Path(ref) / "config.toml"), {"engine.sleep": sleep, "run.progress": False})
+    overrides = {"engine.sleep": sleep, "run.progress": False}
+    if sleep:
+        overrides.update(settings or {})
+    cfg = load_config(str(Path(ref) / "config.toml"), overrides)
     t0 = time.perf_counter()
     run(cfg, out=out, echo=None, shared_bed=str(Path(ref) / "bed.npz"))
     return time.perf_counter() - t0
@@ -86,7 +106,11 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", nargs="+", required=True, help="RATIO:SEED[,SEED...]")
     ap.add_argument("--side-by-side", nargs="*", default=[], help="cases also rerun without sleeping, concurrently")
     ap.add_argument("--jobs", type=int, default=2, help="runs at once (one thread each)")
+    ap.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
+                    help="sleeping key of the sleeping runs, e.g. engine.sleep_speed=0.003 (repeatable)")
     args = ap.parse_args(argv)
+    settings = parse_settings(args.settings)
+    on_dir = "on" + "".join(f"-{k.removeprefix('engine.')}={v:g}" for k, v in sorted(settings.items()))
     refs = reference_runs(args.reference)
     cases = parse_cases(args.cases)
     side = parse_cases(args.side_by_side)
@@ -97,9 +121,9 @@ def main(argv=None) -> int:
     for c in side:
         todo += [(c, True), (c, False)]
     todo += [(c, True) for c in cases if c not in side]
-    folders = {(c, s): args.out / ("on" if s else "off") / refs[c].name for c, s in todo}
+    folders = {(c, s): args.out / (on_dir if s else "off") / refs[c].name for c, s in todo}
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        jobs = {(c, s): pool.submit(one_run, str(refs[c]), str(folders[(c, s)]), s) for c, s in todo}
+        jobs = {(c, s): pool.submit(one_run, str(refs[c]), str(folders[(c, s)]), s, settings) for c, s in todo}
         for (c, s), job in jobs.items():
             print(f"d/D {c[0]:g} bed {c[1]} sleep {'on' if s else 'off'}: {job.result():.0f} s", flush=True)
     rows = []
@@ -126,8 +150,9 @@ def main(argv=None) -> int:
               f"{w_off:.0f}/{on['wall']:.0f}{note} | {w_off / on['wall']:.2f}x |")
         if rerun is not None and not np.array_equal(rerun["split"], off["split"]):
             print(f"   note: the rerun without sleeping differs from the reference (split {f3(rerun['split'])})")
-    _figure(rows, args.out / "sleeping_check.png")
-    print(f"\nfigure: {args.out / 'sleeping_check.png'}")
+    figure = args.out / ("sleeping_check.png" if not settings else f"sleeping_check_{on_dir}.png")
+    _figure(rows, figure)
+    print(f"\nfigure: {figure}")
     return 0
 
 
