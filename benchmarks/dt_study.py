@@ -15,7 +15,9 @@ Three checks, each at every ``engine.dt_fraction`` (``--fractions``, default 0.1
    beds, against the DEM's own bed-to-bed spread at that ratio (``benchmarks/bed_spread.py``:
    0.10 in the split, 0.035 in ``beta``). On one bed a changed time step is another
    trajectory, so a single bed's change is a sample of that spread; a trend with dt that
-   repeats on every bed is a real effect.
+   repeats on every bed is a real effect: with several ``--seeds`` the bed-by-bed
+   differences against the first fraction are printed too (mean, standard error, how many
+   beds share the sign).
 
 A fraction passes when every result stays within 1 % of ``e``, within the packing spread and
 within the bed-to-bed spread of the 0.1 result. The largest fraction that passes is the
@@ -96,7 +98,7 @@ def main(argv=None) -> int:
         split = np.mean([sp for sp, _, _ in per_bed], axis=0)
         beta = float(np.mean([b for _, b, _ in per_bed]))
         wall = float(np.sum([w for _, _, w in per_bed]))
-        rows.append((f, e1, e2, p, split, beta, wall))
+        rows.append((f, e1, e2, p, split, beta, wall, per_bed))
         print(f"dt_fraction {f:g}: e {e1:.4f} (1 cm) {e2:.4f} (2 mm); porosity {p:.4f}", flush=True)
     ref = rows[0]
     print(f"\nagainst dt_fraction {ref[0]:g}: restitution within 1 % of e = {E}, porosity within {PACKING_SPREAD}, "
@@ -105,7 +107,7 @@ def main(argv=None) -> int:
           f"{args.seeds}) | surface beta | run wall s | passes |")
     print("|---|---|---|---|---|---|---|---|")
     best = ref[0]
-    for f, e1, e2, p, split, beta, wall in rows:
+    for f, e1, e2, p, split, beta, wall, _ in rows:
         ok = (abs(e1 / E - 1) <= 0.01 and abs(e2 / E - 1) <= 0.01 and abs(p - ref[3]) <= PACKING_SPREAD
               and np.abs(split - ref[4]).max() <= SPLIT_SPREAD and abs(beta - ref[5]) <= BETA_SPREAD)
         if ok:
@@ -114,7 +116,34 @@ def main(argv=None) -> int:
               + f" | {beta:.3f} | {wall:.0f} | {'yes' if ok else 'no'} |")
     print(f"\nlargest fraction within the spreads: {best:g} (mean of {len(args.seeds)} bed(s); look for a trend "
           f"with dt that repeats on every bed before changing a default)")
+    if len(args.seeds) > 1:
+        print_paired(rows, args.seeds)
     return 0
+
+
+def paired(ref_values, values) -> tuple[float, float, int]:
+    """Mean bed-by-bed difference, its standard error and how many beds share the mean's sign."""
+    d = np.asarray(values, float) - np.asarray(ref_values, float)
+    se = float(d.std(ddof=1) / np.sqrt(d.size))
+    return float(d.mean()), se, int(np.sum(np.sign(d) == np.sign(d.mean())))
+
+
+def print_paired(rows, seeds) -> None:
+    """The systematic part: each bed run at two time steps is a pair, so the mean of the
+    differences over the beds, against its standard error, separates a trend with dt from the
+    bed-to-bed scatter that a difference of means hides."""
+    ref = rows[0]
+    ref_surface = [sp[0] for sp, _, _ in ref[7]]
+    ref_beta = [b for _, b, _ in ref[7]]
+    print(f"\nbed-by-bed differences against dt_fraction {ref[0]:g} (beds {seeds}): mean +- standard error, "
+          f"beds with that sign")
+    print("| dt_fraction | surface share | surface beta |")
+    print("|---|---|---|")
+    for f, *_rest, per_bed in rows[1:]:
+        ds = paired(ref_surface, [sp[0] for sp, _, _ in per_bed])
+        db = paired(ref_beta, [b for _, b, _ in per_bed])
+        print(f"| {f:g} | {ds[0]:+.3f} +- {ds[1]:.3f} ({ds[2]}/{len(seeds)}) | "
+              f"{db[0]:+.3f} +- {db[1]:.3f} ({db[2]}/{len(seeds)}) |")
 
 
 if __name__ == "__main__":

@@ -150,10 +150,25 @@ def main(argv=None) -> int:
               f"{w_off:.0f}/{on['wall']:.0f}{note} | {w_off / on['wall']:.2f}x |")
         if rerun is not None and not np.array_equal(rerun["split"], off["split"]):
             print(f"   note: the rerun without sleeping differs from the reference (split {f3(rerun['split'])})")
+    if len(rows) > 1:
+        print_paired(rows)
     figure = args.out / ("sleeping_check.png" if not settings else f"sleeping_check_{on_dir}.png")
     _figure(rows, figure)
     print(f"\nfigure: {figure}")
     return 0
+
+
+def print_paired(rows) -> None:
+    """Whether sleeping shifts results one way: the mean over the runs of (with - without) in the
+    final surface share and surface ``beta``, its standard error and how many runs share the
+    sign (a shift within each run's spread can still be systematic)."""
+    print("\nwith - without sleeping over the runs: mean +- standard error (runs with that sign)")
+    for name, k in (("surface share", lambda r: (r[2]["split"][0], r[1]["split"][0])),
+                    ("surface beta", lambda r: (r[2]["beta"][0], r[1]["beta"][0]))):
+        d = np.array([a - b for a, b in map(k, rows)])
+        se = d.std(ddof=1) / np.sqrt(d.size)
+        same = int(np.sum(np.sign(d) == np.sign(d.mean())))
+        print(f"  {name}: {d.mean():+.4f} +- {se:.4f} ({same}/{d.size})")
 
 
 def _figure(rows, path: Path) -> None:

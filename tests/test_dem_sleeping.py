@@ -135,6 +135,54 @@ def test_sleeping_runs_are_identical_on_one_and_two_threads():
         assert np.array_equal(x, y)
 
 
+def _pairs(sim):
+    """{(id_i, id_j): history} of the neighbour list, the pair read from the lower id."""
+    owner = np.repeat(np.arange(sim.n_particles), np.diff(sim._offsets))
+    out = {}
+    for a, b, h in zip(sim._ids[owner], sim._ids[sim._nbr], sim._hist):
+        out[(int(a), int(b)) if a < b else (int(b), int(a))] = tuple(h if a < b else -h)
+    return out
+
+
+def test_list_updates_around_moving_grains_match_a_full_build(settled, tmp_path):
+    """While most of a pile sleeps, the list is updated around the grains that move
+    (neighbour.update_neighbour_list): the same pairs and histories as a full build, and runs
+    stay bit-identical across a checkpoint and on two threads."""
+    settled.save_checkpoint(tmp_path / "settled.npz")
+    runs = []
+    for threads in (1, 2):
+        sim = Simulation.load_checkpoint(tmp_path / "settled.npz")
+        sim._threads = threads
+        sim.serial_below = 0
+        top = sim.positions[fines(sim), 2].max()
+        sim.add_particles([[0.25 * L, 0.3 * L, top + 2 * D], [0.7 * L, 0.6 * L, top + 3 * D]], D,
+                          material="fine", velocities=[[0, 0, -0.1], [0, 0, -0.1]])
+        sim.run(duration=0.1)
+        if threads == 1:
+            sim.save_checkpoint(tmp_path / "mid.npz")
+        sim.run(duration=0.1)
+        runs.append(sim)
+    a, b = runs
+    assert a.n_list_updates > 3 and a.asleep.any()
+    resumed = Simulation.load_checkpoint(tmp_path / "mid.npz")
+    resumed.run(duration=0.1)
+    for other in (b, resumed):
+        for x, y in ((a.positions, other.positions), (a.velocities, other.velocities), (a.asleep, other.asleep)):
+            assert np.array_equal(x, y)
+    # the updated list against a full build of the same state
+    from bedsorting.dem.neighbour import assign_levels, build_neighbour_list_serial
+
+    level, rmax = assign_levels(a._radius)
+    n = a.n_particles
+    full = build_neighbour_list_serial(a._xref, a._radius, a._frozen, level, rmax, float(a.skin), a._box_lo,
+                                       a._box_len, a._periodic, a._ids, np.arange(n), a._offsets, a._nbr,
+                                       a._ids, a._hist)
+    ref = Simulation.load_checkpoint(tmp_path / "mid.npz")      # any simulation of the same particles
+    ref._offsets, ref._nbr, ref._hist = full[0], full[1], full[2]
+    ref._ids = a._ids
+    assert _pairs(a) == _pairs(ref) and len(_pairs(a)) > 100
+
+
 def test_sleep_validation():
     with pytest.raises(ValueError, match="Sleep.speed"):
         Sleep(speed=0.0)

@@ -17,6 +17,14 @@ the cell traversal (deterministic).  Each entry carries the tangential history o
 contact, seen from the row's particle; on a rebuild it is carried over by matching the
 pair's stable ids (negated when the pair changed rows).  Periodic axes use the
 minimum-image convention (the box must be longer than twice the largest cutoff).
+
+When only some particles moved since the last build (sleeping and frozen grains do not move),
+:func:`update_neighbour_list` gives the same pairs without searching around the others: a pair
+of two particles that kept their positions keeps its entry (its distance has not changed), a
+moved particle's own row is searched anew, and so are the rows of unmoved particles that own a
+pair with a moved one (found from the moved side).  The entries of a row may come in another
+order than a full build's (kept entries first), which changes no pair, only the order of a
+particle's force sum.
 """
 from __future__ import annotations
 
@@ -27,7 +35,8 @@ from numba import prange
 
 from ._numba import compiled_twice, njit
 
-__all__ = ["assign_levels", "build_grids", "build_neighbour_list", "build_neighbour_list_serial"]
+__all__ = ["assign_levels", "build_grids", "build_neighbour_list", "build_neighbour_list_serial",
+           "update_neighbour_list", "update_neighbour_list_serial"]
 
 
 def assign_levels(radius: np.ndarray, max_levels: int = 12):
@@ -195,6 +204,110 @@ def _search(i, lv_first, lv_last, pos, radius, frozen, rmax, skin, box_len, peri
     return count
 
 
+@njit(cache=True)
+def _search_owners(j, moved, pos, radius, frozen, level, rmax, skin, box_len, periodic,
+                   g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start):
+    """The unmoved particles ``i`` whose row owns a pair with ``j`` (levels below ``level[j]``,
+    or its own level with ``i < j``; never two frozen ones), as :func:`_search` would list
+    ``j`` in their rows; written to ``out[start:]`` if ``out`` is non-empty.  Returns the count."""
+    count = 0
+    fj = frozen[j]
+    lj = level[j]
+    write = out.shape[0] > 0
+    xj = pos[j, 0]; yj = pos[j, 1]; zj = pos[j, 2]
+    rj = radius[j]
+    lx = box_len[0]; ly = box_len[1]; lz = box_len[2]
+    px = periodic[0]; py = periodic[1]; pz = periodic[2]
+    for lv in range(0, lj + 1):
+        cut = rj + rmax[lv] + skin
+        ax0, ax1 = _range(xj, cut, g_lo[lv, 0], g_cell[lv, 0], g_n[lv, 0], px)
+        ay0, ay1 = _range(yj, cut, g_lo[lv, 1], g_cell[lv, 1], g_n[lv, 1], py)
+        az0, az1 = _range(zj, cut, g_lo[lv, 2], g_cell[lv, 2], g_n[lv, 2], pz)
+        nx = g_n[lv, 0]; ny = g_n[lv, 1]; nz = g_n[lv, 2]
+        for cz in range(az0, az1 + 1):
+            kz = _wrap(cz, nz) if pz else cz
+            for cy in range(ay0, ay1 + 1):
+                ky = _wrap(cy, ny) if py else cy
+                base = g_off[lv] + (kz * ny + ky) * nx
+                for cx in range(ax0, ax1 + 1):
+                    kx = _wrap(cx, nx) if px else cx
+                    c = base + kx
+                    for s in range(cell_start[c], cell_start[c + 1]):
+                        i = cell_items[s]
+                        if moved[i] or (lv == lj and i >= j) or (fj and frozen[i]):
+                            continue
+                        # the distance as _search computes it from i's side
+                        dx = pos[i, 0] - xj
+                        dy = pos[i, 1] - yj
+                        dz = pos[i, 2] - zj
+                        if px:
+                            if dx > 0.5 * lx:
+                                dx -= lx
+                            elif dx < -0.5 * lx:
+                                dx += lx
+                        if py:
+                            if dy > 0.5 * ly:
+                                dy -= ly
+                            elif dy < -0.5 * ly:
+                                dy += ly
+                        if pz:
+                            if dz > 0.5 * lz:
+                                dz -= lz
+                            elif dz < -0.5 * lz:
+                                dz += lz
+                        rc = radius[i] + rj + skin
+                        if dx * dx + dy * dy + dz * dz < rc * rc:
+                            if write:
+                                out[start + count] = i
+                            count += 1
+    return count
+
+
+@njit(cache=True)
+def _transpose(offsets, nbr):
+    """Transposed index of a CSR half list: ``t_offsets``, ``t_entries``, ``t_rows``."""
+    n = offsets.shape[0] - 1
+    t_offsets = np.zeros(n + 1, np.int64)
+    for k in range(offsets[n]):
+        t_offsets[nbr[k] + 1] += 1
+    for i in range(n):
+        t_offsets[i + 1] += t_offsets[i]
+    fill = t_offsets[:-1].copy()
+    t_entries = np.empty(offsets[n], np.int64)
+    t_rows = np.empty(offsets[n], np.int32)
+    for i in range(n):
+        for k in range(offsets[i], offsets[i + 1]):
+            j = nbr[k]
+            t_entries[fill[j]] = k
+            t_rows[fill[j]] = i
+            fill[j] += 1
+    return t_offsets, t_entries, t_rows
+
+
+@njit(cache=True, inline="always")
+def _carry(k, i, j, ids, old_index, old_offsets, old_nbr, old_ids, old_hist, hist):
+    """History of new entry ``k`` (pair ``i``-``j``) from the old list, matched by ids (negated
+    when the pair was in ``j``'s row)."""
+    oi = old_index[i]
+    oj = old_index[j]
+    if oi < 0 or oj < 0:
+        return
+    idj = ids[j]
+    for k2 in range(old_offsets[oi], old_offsets[oi + 1]):
+        if old_ids[old_nbr[k2]] == idj:
+            hist[k, 0] = old_hist[k2, 0]
+            hist[k, 1] = old_hist[k2, 1]
+            hist[k, 2] = old_hist[k2, 2]
+            return
+    idi = ids[i]
+    for k2 in range(old_offsets[oj], old_offsets[oj + 1]):
+        if old_ids[old_nbr[k2]] == idi:
+            hist[k, 0] = -old_hist[k2, 0]
+            hist[k, 1] = -old_hist[k2, 1]
+            hist[k, 2] = -old_hist[k2, 2]
+            return
+
+
 def _build_neighbour_list_py(pos, radius, frozen, level, rmax, skin, box_lo, box_len, periodic,
                              ids, old_index, old_offsets, old_nbr, old_ids, old_hist):
     """Half Verlet list (CSR) with its transposed index; histories carried over by ids.
@@ -241,48 +354,106 @@ def _build_neighbour_list_py(pos, radius, frozen, level, rmax, skin, box_lo, box
             _search(i, level[i], nlev - 1, pos, radius, frozen, rmax, skin, box_len, periodic,
                     g_lo, g_cell, g_n, g_off, cell_start, cell_items, nbr, offsets[i])
     # transposed index: for each j, the entries (i, j) in ascending entry order
-    t_offsets = np.zeros(n + 1, np.int64)
-    for k in range(offsets[n]):
-        t_offsets[nbr[k] + 1] += 1
-    for i in range(n):
-        t_offsets[i + 1] += t_offsets[i]
-    fill = t_offsets[:-1].copy()
-    t_entries = np.empty(offsets[n], np.int64)
-    t_rows = np.empty(offsets[n], np.int32)
-    for i in range(n):
-        for k in range(offsets[i], offsets[i + 1]):
-            j = nbr[k]
-            t_entries[fill[j]] = k
-            t_rows[fill[j]] = i
-            fill[j] += 1
+    t_offsets, t_entries, t_rows = _transpose(offsets, nbr)
     # carry the tangential history over by stable ids
     hist = np.zeros((offsets[n], 3))
     for i in prange(n):
-        oi = old_index[i]
         for k in range(offsets[i], offsets[i + 1]):
-            j = nbr[k]
-            oj = old_index[j]
-            if oi < 0 or oj < 0:
-                continue
-            found = False
-            idj = ids[j]
-            for k2 in range(old_offsets[oi], old_offsets[oi + 1]):
-                if old_ids[old_nbr[k2]] == idj:
-                    hist[k, 0] = old_hist[k2, 0]
-                    hist[k, 1] = old_hist[k2, 1]
-                    hist[k, 2] = old_hist[k2, 2]
-                    found = True
-                    break
-            if not found:
-                idi = ids[i]
-                for k2 in range(old_offsets[oj], old_offsets[oj + 1]):
-                    if old_ids[old_nbr[k2]] == idi:
-                        hist[k, 0] = -old_hist[k2, 0]
-                        hist[k, 1] = -old_hist[k2, 1]
-                        hist[k, 2] = -old_hist[k2, 2]
-                        break
+            _carry(k, i, nbr[k], ids, old_index, old_offsets, old_nbr, old_ids, old_hist, hist)
     return offsets, nbr, hist, t_offsets, t_entries, t_rows
 
 
 build_neighbour_list, build_neighbour_list_serial = compiled_twice(
     _build_neighbour_list_py, "build_neighbour_list_serial")
+
+
+def _update_neighbour_list_py(pos, radius, frozen, level, rmax, skin, box_lo, box_len, periodic,
+                              ids, moved, offsets, nbr, hist):
+    """The list of :func:`build_neighbour_list` when only the particles with ``moved`` set
+    changed position since ``offsets, nbr, hist`` were built (same particles in the same rows,
+    same radii, frozen flags and skin).
+
+    Kept: the old entries of two unmoved particles, with their histories.  Searched: the row
+    of every moved particle (:func:`_search`) and, from each moved particle, the unmoved
+    owners of its other pairs (:func:`_search_owners`); their histories are carried over by
+    ids as in a full build.  Row ``i`` holds its kept entries first (old order), then its
+    pairs with moved particles in ascending order of them; a moved row is in search order.
+    Returns what :func:`build_neighbour_list` returns.
+    """
+    n = pos.shape[0]
+    nlev = rmax.shape[0]
+    g_lo, g_cell, g_n, g_off, cell_start, cell_items = build_grids(
+        pos, level, rmax, skin, box_lo, box_len, periodic)
+    empty = np.zeros(0, np.int32)
+    moved_idx = np.flatnonzero(moved)
+    nm = moved_idx.shape[0]
+    # the unmoved owners of the pairs of each moved particle (CSR over moved_idx)
+    o_count = np.zeros(nm, np.int64)
+    for a in prange(nm):
+        o_count[a] = _search_owners(moved_idx[a], moved, pos, radius, frozen, level, rmax, skin, box_len,
+                                    periodic, g_lo, g_cell, g_n, g_off, cell_start, cell_items, empty, 0)
+    o_off = np.zeros(nm + 1, np.int64)
+    for a in range(nm):
+        o_off[a + 1] = o_off[a] + o_count[a]
+    owners = np.empty(o_off[nm], np.int32)
+    for a in prange(nm):
+        if o_count[a] > 0:
+            _search_owners(moved_idx[a], moved, pos, radius, frozen, level, rmax, skin, box_len, periodic,
+                           g_lo, g_cell, g_n, g_off, cell_start, cell_items, owners, o_off[a])
+    # row lengths: moved rows searched, unmoved rows = kept + pairs with moved particles
+    count = np.zeros(n, np.int64)
+    for i in prange(n):
+        if moved[i]:
+            count[i] = _search(i, level[i], nlev - 1, pos, radius, frozen, rmax, skin, box_len, periodic,
+                               g_lo, g_cell, g_n, g_off, cell_start, cell_items, empty, 0)
+        else:
+            c = 0
+            for k in range(offsets[i], offsets[i + 1]):
+                if not moved[nbr[k]]:
+                    c += 1
+            count[i] = c
+    kept = count.copy()
+    for q in range(o_off[nm]):
+        count[owners[q]] += 1
+    new_off = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        new_off[i + 1] = new_off[i] + count[i]
+    new_nbr = np.empty(new_off[n], np.int32)
+    new_hist = np.zeros((new_off[n], 3))
+    fresh = np.zeros(new_off[n], np.uint8)          # entries whose history is carried by ids
+    for i in prange(n):
+        k = new_off[i]
+        if moved[i]:
+            if count[i] > 0:
+                _search(i, level[i], nlev - 1, pos, radius, frozen, rmax, skin, box_len, periodic,
+                        g_lo, g_cell, g_n, g_off, cell_start, cell_items, new_nbr, k)
+            for q in range(k, new_off[i + 1]):
+                fresh[q] = 1
+        else:
+            for k2 in range(offsets[i], offsets[i + 1]):
+                j = nbr[k2]
+                if not moved[j]:
+                    new_nbr[k] = j
+                    new_hist[k, 0] = hist[k2, 0]
+                    new_hist[k, 1] = hist[k2, 1]
+                    new_hist[k, 2] = hist[k2, 2]
+                    k += 1
+    fill = new_off[:-1] + kept                      # unmoved rows: pairs with moved particles next
+    for a in range(nm):                             # ascending moved particle: a fixed order
+        j = moved_idx[a]
+        for q in range(o_off[a], o_off[a + 1]):
+            i = owners[q]
+            new_nbr[fill[i]] = j
+            fresh[fill[i]] = 1
+            fill[i] += 1
+    identity = np.arange(n)
+    for i in prange(n):
+        for k in range(new_off[i], new_off[i + 1]):
+            if fresh[k]:
+                _carry(k, i, new_nbr[k], ids, identity, offsets, nbr, ids, hist, new_hist)
+    t_offsets, t_entries, t_rows = _transpose(new_off, new_nbr)
+    return new_off, new_nbr, new_hist, t_offsets, t_entries, t_rows
+
+
+update_neighbour_list, update_neighbour_list_serial = compiled_twice(
+    _update_neighbour_list_py, "update_neighbour_list_serial")

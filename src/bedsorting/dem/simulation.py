@@ -30,7 +30,8 @@ from .fluid import Fluid
 from .integrate import (STATUS_REBUILD, compute_forces, compute_forces_serial, run_steps,
                         run_steps_serial)
 from .material import Material, mix_materials, rayleigh_time
-from .neighbour import assign_levels, build_neighbour_list, build_neighbour_list_serial
+from .neighbour import (assign_levels, build_neighbour_list, build_neighbour_list_serial, update_neighbour_list,
+                        update_neighbour_list_serial)
 from .sleeping import Sleep
 from .walls import WALL_NAMES, near_walls, wall_arrays
 
@@ -237,7 +238,9 @@ class Simulation:
         self._time_origin = 0.0
         self._step_origin = 0
         self._next_id = 0
-        self._n_rebuilds = 0
+        self._n_rebuilds = 0          # full builds (every sort_every-th sorts the particles)
+        self._n_updates = 0           # updates of the list around the particles that moved
+        self._full_rebuild = True     # the next build must be a full one (frozen flags changed)
         self.removed_ids: list[int] = []
         self._alloc(0)
 
@@ -410,8 +413,14 @@ class Simulation:
 
     @property
     def n_rebuilds(self) -> int:
-        """Neighbour-list builds so far."""
-        return self._n_rebuilds
+        """Neighbour-list builds so far, full ones and updates (:attr:`n_list_updates`)."""
+        return self._n_rebuilds + self._n_updates
+
+    @property
+    def n_list_updates(self) -> int:
+        """Neighbour-list builds that searched only around the particles that moved since the
+        last build (:func:`.neighbour.update_neighbour_list`)."""
+        return self._n_updates
 
     # ------------------------------------------------------------- particles
     def _class_of(self, name) -> int:
@@ -576,6 +585,7 @@ class Simulation:
             skin = (SKIN_SLEEPING if self._sleep is not None else SKIN) * 2.0 * float(self._radius.min())
             if self._skin is None or skin < self._skin:
                 self._skin = skin
+                self._full_rebuild = True
 
     def _rows_of(self, ids_or_mask) -> np.ndarray:
         arr = np.asarray(ids_or_mask)
@@ -620,6 +630,7 @@ class Simulation:
         rows = self._rows_of(ids_or_mask)
         self._asleep[rows] = 0
         self._calm[rows] = 0
+        self._full_rebuild = True     # the list leaves out frozen-frozen pairs: rebuild it in full
         if frozen:
             self._frozen[rows] = True
             self._vel[rows] = 0.0
@@ -642,26 +653,46 @@ class Simulation:
             if self._periodic[a] and self._box_len[a] <= 2.0 * (2.0 * rmax_all + self._skin):
                 raise ValueError(f"box: the periodic length along {'xy'[a]} ({self._box_len[a]} m) must exceed "
                                  f"2 x (largest diameter + skin) = {2.0 * (2.0 * rmax_all + self._skin)} m")
-        if self._n_rebuilds % self._sort_every == 0 and n > 1:
-            cell = 2.0 * float(self._radius.min()) + self._skin
-            lo = self._pos.min(axis=0)
-            k = np.floor((self._pos - lo) / cell).astype(np.int64)
-            nk = k.max(axis=0) + 1
-            key = (k[:, 2] * nk[1] + k[:, 1]) * nk[0] + k[:, 0]
-            self._permute(np.argsort(key, kind="stable"))
-        level, rmax = assign_levels(self._radius)
-        build = build_neighbour_list if self._parallel() else build_neighbour_list_serial
-        self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries, self._t_rows = build(
-            self._pos, self._radius, self._frozen, level, rmax, float(self._skin), self._box_lo, self._box_len,
-            self._periodic, self._ids, self._old_index, self._offsets, self._nbr, self._list_ids,
-            self._hist)
+        # a full build when the particles, their frozen flags or the skin changed, on the
+        # spatial sort's schedule (every sort_every-th build), or when most particles moved;
+        # else an update around the particles that moved (asleep and frozen ones do not)
+        sort_due = (self._n_rebuilds + self._n_updates) % self._sort_every == 0 and n > 1
+        moved = None
+        if not (self._full_rebuild or sort_due or self._xref.shape != self._pos.shape
+                or not np.array_equal(self._old_index, np.arange(n))):
+            moved = np.any(self._pos != self._xref, axis=1)
+            if int(moved.sum()) > n // 3:      # past ~0.4 n an update costs more than a build
+                moved = None
+        if moved is not None:
+            # only some particles moved (the others sleep or are frozen): update the list
+            level, rmax = assign_levels(self._radius)
+            update = update_neighbour_list if self._parallel() else update_neighbour_list_serial
+            self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries, self._t_rows = update(
+                self._pos, self._radius, self._frozen, level, rmax, float(self._skin), self._box_lo,
+                self._box_len, self._periodic, self._ids, moved, self._offsets, self._nbr, self._hist)
+            self._n_updates += 1
+        else:
+            if sort_due:
+                cell = 2.0 * float(self._radius.min()) + self._skin
+                lo = self._pos.min(axis=0)
+                k = np.floor((self._pos - lo) / cell).astype(np.int64)
+                nk = k.max(axis=0) + 1
+                key = (k[:, 2] * nk[1] + k[:, 1]) * nk[0] + k[:, 0]
+                self._permute(np.argsort(key, kind="stable"))
+            level, rmax = assign_levels(self._radius)
+            build = build_neighbour_list if self._parallel() else build_neighbour_list_serial
+            self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries, self._t_rows = build(
+                self._pos, self._radius, self._frozen, level, rmax, float(self._skin), self._box_lo, self._box_len,
+                self._periodic, self._ids, self._old_index, self._offsets, self._nbr, self._list_ids,
+                self._hist)
+            self._n_rebuilds += 1
+            self._full_rebuild = False
         self._alloc_pair_scratch()
         self._wall_near = near_walls(self._pos, self._radius, float(self._skin), self._wall_axis,
                                      self._wall_sign, self._wall_pos)
         self._list_ids = self._ids.copy()
         self._old_index = np.arange(n, dtype=np.int64)
         self._xref = self._pos.copy()
-        self._n_rebuilds += 1
         self._list_valid = True
 
     def _parallel(self) -> bool:
@@ -875,6 +906,7 @@ class Simulation:
                 "state": {"dt": self._dt, "skin": self._skin, "step": self._step,
                           "time_origin": self._time_origin, "step_origin": self._step_origin,
                           "next_id": self._next_id, "n_rebuilds": self._n_rebuilds,
+                          "n_updates": self._n_updates, "full_rebuild": self._full_rebuild,
                           "list_valid": self._list_valid, "forces_valid": self._forces_valid,
                           "removed_ids": self.removed_ids}}
         return output.save_npz_atomic(path, arrays, meta)
@@ -908,6 +940,8 @@ class Simulation:
         sim._dt, sim._skin, sim._step = st["dt"], st["skin"], st["step"]
         sim._time_origin, sim._step_origin = st["time_origin"], st["step_origin"]
         sim._next_id, sim._n_rebuilds = st["next_id"], st["n_rebuilds"]
+        sim._n_updates = st.get("n_updates", 0)
+        sim._full_rebuild = st.get("full_rebuild", True)   # older checkpoints: a full build first
         sim._list_valid, sim._forces_valid = st["list_valid"], st["forces_valid"]
         sim.removed_ids = list(st["removed_ids"])
         sim._alloc_pair_scratch()
