@@ -9,9 +9,13 @@ awake and total particle counts, the step time on each thread count and the rati
 ``t(1 thread) / t(2 threads)`` as min / median / max, and the machine's load.
 
 With ``--all-awake`` the checkpoint's sleepers are woken first and sleeping is switched off (what
-the run would cost without sleeping).
+the run would cost without sleeping).  Without ``--auto`` the 2-thread runs always use the
+threaded build (what the threads give); with it they run as a run does by default, timing the
+threaded and the one-thread build and running the faster (``Simulation.choose_kernels``).  The
+numba OpenMP wait settings are the package's (``dem/_numba.py``) unless ``OMP_WAIT_POLICY`` or
+``GOMP_SPINCOUNT`` are set.
 
-    python benchmarks/threads_closure.py RUN_FOLDER [--steps 2000] [--repeats 5] [--all-awake]
+    python benchmarks/threads_closure.py RUN_FOLDER [--steps 2000] [--repeats 5] [--all-awake] [--auto]
 """
 from __future__ import annotations
 
@@ -36,6 +40,9 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--all-awake", action="store_true", help="wake every sleeper and switch sleeping off")
+    ap.add_argument("--auto", action="store_true",
+                    help="the 2-thread runs choose between their threaded and one-thread builds by timing "
+                         "(Simulation.choose_kernels, the default of a run); without it they always run threaded")
     args = ap.parse_args(argv)
     os.environ.setdefault("NUMBA_NUM_THREADS", "2")
     import numba
@@ -48,6 +55,7 @@ def main(argv=None) -> int:
         sim = Simulation.load_checkpoint(path)
         sim._threads = threads
         sim.serial_below = 0 if threads > 1 else sim.serial_below
+        sim.choose_kernels = args.auto
         if args.all_awake:
             sim.wake_all()
             sim._sleep = None
@@ -57,7 +65,8 @@ def main(argv=None) -> int:
         fresh(threads).run(steps=20)
     sim = fresh(1)
     print(f"{path}: {sim.n_particles} particles, {sim.n_awake} awake, t = {sim.time:.3f} s, "
-          f"numba threading layer {numba.threading_layer()}, load {os.getloadavg()[0]:.2f}", flush=True)
+          f"numba threading layer {numba.threading_layer()} (OMP_WAIT_POLICY {os.environ.get('OMP_WAIT_POLICY')}, "
+          f"GOMP_SPINCOUNT {os.environ.get('GOMP_SPINCOUNT')}), load {os.getloadavg()[0]:.2f}", flush=True)
     times = {1: [], 2: []}
     for rep in range(args.repeats):
         for threads in (1, 2):

@@ -100,6 +100,7 @@ def small_bed(threads=2, n=400, seed=5, threaded=False):
                      threads=threads, sort_every=3)
     if threaded:
         sim.serial_below = 0      # use the threaded kernels even for this small bed
+        sim.choose_kernels = False
     sim.add_particles(pos, dia, velocities=rng.normal(0, 0.1, (len(pos), 3)))
     return sim
 

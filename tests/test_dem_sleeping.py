@@ -19,6 +19,7 @@ def pile(sleep=None, threads=1, threaded=False, gravel=True, n=200):
                      sort_every=5)
     if threaded:
         sim.serial_below = 0
+        sim.choose_kernels = False    # always the threaded build
     if gravel:
         g = np.array([[0.004, 0.004, 0.003], [0.012, 0.004, 0.003], [0.004, 0.012, 0.003],
                       [0.012, 0.012, 0.003]])
@@ -154,6 +155,7 @@ def test_list_updates_around_moving_grains_match_a_full_build(settled, tmp_path)
         sim = Simulation.load_checkpoint(tmp_path / "settled.npz")
         sim._threads = threads
         sim.serial_below = 0
+        sim.choose_kernels = threads == 1
         top = sim.positions[fines(sim), 2].max()
         sim.add_particles([[0.25 * L, 0.3 * L, top + 2 * D], [0.7 * L, 0.6 * L, top + 3 * D]], D,
                           material="fine", velocities=[[0, 0, -0.1], [0, 0, -0.1]])

@@ -2,11 +2,18 @@
 import os
 import types
 
-# numba's OpenMP threading layer spin-waits between parallel regions by default; on a
-# machine shared with other work that burns the cores the other thread needs (measured: a
-# 2-thread run 4x slower than 1 thread under load 8).  Passive waiting costs little on an
-# idle machine.  Set before the OpenMP runtime starts; an explicit setting is kept.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# numba's OpenMP threading layer (libgomp) waits between parallel regions.  Its default spins
+# for ~3 ms, which on a machine shared with other work burns the cores the other thread needs
+# (measured: a 2-thread run 4x slower than 1 thread under load 8); passive waiting (no spin)
+# puts a thread to sleep at every region, and a step has four: on a d/D 0.15 closure run's
+# state (11,665 particles, 5,183 awake) 2 threads then gain 0.8-1.3x over one.  A short spin
+# (GOMP_SPINCOUNT 30000, about 0.3 ms by libgomp's own estimate) gains 1.9-2.1x on an idle
+# machine; beside another busy process it loses (0.4-0.6x), which Simulation.run guards
+# against by timing both builds and running the faster (bit-identical results).  Set before
+# the OpenMP runtime starts; an explicit OMP_WAIT_POLICY or GOMP_SPINCOUNT is kept.
+if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
+    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+    os.environ["GOMP_SPINCOUNT"] = "30000"
 
 import functools  # noqa: E402
 

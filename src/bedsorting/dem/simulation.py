@@ -15,6 +15,7 @@ True
 from __future__ import annotations
 
 import math
+import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,6 +49,44 @@ SKIN, SKIN_SLEEPING = 0.2, 0.4
 #: Below this many particles the step loop runs on one thread (starting threads every
 #: pass would cost more than it saves); results are bit-identical either way.
 SERIAL_BELOW = 1000
+
+
+class _KernelChooser:
+    """Runs the faster of the threaded and the one-thread build of the step kernels.
+
+    The two builds give bit-identical results, so the choice changes only the speed.  What
+    decides it is the machine's load, which a run cannot know in advance: beside another
+    busy process the threaded build can be 2x slower than one thread, on an idle machine 2x
+    faster.  Each build's time per step is a decaying mean over its calls (``decay`` per call;
+    its first call, which may load the numba cache, is not counted); the build not in use is
+    timed again every ``probe_every`` calls.
+    """
+
+    def __init__(self, probe_every: int = 25, decay: float = 0.7):
+        self.probe_every, self.decay = probe_every, decay
+        self.calls = 0
+        self.seen = {True: 0, False: 0}
+        self.seconds = {True: 0.0, False: 0.0}
+        self.steps = {True: 0.0, False: 0.0}
+
+    def per_step(self, threaded: bool) -> float:
+        return self.seconds[threaded] / self.steps[threaded] if self.steps[threaded] > 0 else math.nan
+
+    def pick(self) -> bool:
+        """``True``: the threaded build for the next call."""
+        self.calls += 1
+        for threaded in (True, False):
+            if self.seen[threaded] < 2 or self.steps[threaded] == 0:
+                return threaded
+        best = self.per_step(True) <= self.per_step(False)
+        return (not best) if self.calls % self.probe_every == 0 else best
+
+    def record(self, threaded: bool, seconds: float, steps: int) -> None:
+        self.seen[threaded] += 1
+        if self.seen[threaded] == 1 or steps <= 0:
+            return
+        self.seconds[threaded] = self.decay * self.seconds[threaded] + seconds
+        self.steps[threaded] = self.decay * self.steps[threaded] + steps
 
 
 @dataclass
@@ -240,6 +279,7 @@ class Simulation:
         self._next_id = 0
         self._n_rebuilds = 0          # full builds (every sort_every-th sorts the particles)
         self._n_updates = 0           # updates of the list around the particles that moved
+        self._chooser = _KernelChooser()
         self._full_rebuild = True     # the next build must be a full one (frozen flags changed)
         self.removed_ids: list[int] = []
         self._alloc(0)
@@ -274,6 +314,10 @@ class Simulation:
 
     #: below this many particles the kernels run on one thread (bit-identical results)
     serial_below = SERIAL_BELOW
+    #: with more than one thread, time the threaded and the one-thread build of the step loop
+    #: and run the faster (:class:`_KernelChooser`; bit-identical results); ``False``: always
+    #: the threaded build
+    choose_kernels = True
 
     _PER_PARTICLE = ("_pos", "_vel", "_omega", "_force", "_torque", "_xref", "_radius", "_mass",
                      "_inv_mass", "_inv_inertia", "_body_mass", "_mtype", "_frozen", "_ids",
@@ -666,7 +710,7 @@ class Simulation:
         if moved is not None:
             # only some particles moved (the others sleep or are frozen): update the list
             level, rmax = assign_levels(self._radius)
-            update = update_neighbour_list if self._parallel() else update_neighbour_list_serial
+            update = update_neighbour_list if self._threaded() else update_neighbour_list_serial
             self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries, self._t_rows = update(
                 self._pos, self._radius, self._frozen, level, rmax, float(self._skin), self._box_lo,
                 self._box_len, self._periodic, self._ids, moved, self._offsets, self._nbr, self._hist)
@@ -680,7 +724,7 @@ class Simulation:
                 key = (k[:, 2] * nk[1] + k[:, 1]) * nk[0] + k[:, 0]
                 self._permute(np.argsort(key, kind="stable"))
             level, rmax = assign_levels(self._radius)
-            build = build_neighbour_list if self._parallel() else build_neighbour_list_serial
+            build = build_neighbour_list if self._threaded() else build_neighbour_list_serial
             self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries, self._t_rows = build(
                 self._pos, self._radius, self._frozen, level, rmax, float(self._skin), self._box_lo, self._box_len,
                 self._periodic, self._ids, self._old_index, self._offsets, self._nbr, self._list_ids,
@@ -694,6 +738,17 @@ class Simulation:
         self._old_index = np.arange(n, dtype=np.int64)
         self._xref = self._pos.copy()
         self._list_valid = True
+
+    def _threaded(self) -> bool:
+        """Whether the list builds and force passes outside the step loop use threads: as
+        :meth:`_parallel`, unless the step loop's timing (:class:`_KernelChooser`) found one
+        thread faster."""
+        if not self._parallel():
+            return False
+        c = self._chooser
+        if not self.choose_kernels or c.steps[True] == 0 or c.steps[False] == 0:
+            return True
+        return c.per_step(True) <= c.per_step(False)
 
     def _parallel(self) -> bool:
         if self._threads is not None:
@@ -718,7 +773,7 @@ class Simulation:
 
     def _compute_forces(self) -> None:
         t, rho_w, mu_w, mu_spin = self._kernel_args()
-        kernel = compute_forces if self._parallel() else compute_forces_serial
+        kernel = compute_forces if self._threaded() else compute_forces_serial
         kernel(self._pos, self._vel, self._omega, self._force, self._torque, self._radius,
                self._mass, self._inv_mass, self._body_mass, self._mtype, self._frozen, self._asleep,
                self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries,
@@ -774,6 +829,7 @@ class Simulation:
         chunk_disp = np.zeros(nchunk)
         chunk_step = np.zeros(nchunk)
         parallel = self._parallel()
+        chooser = self._chooser if (parallel and self.choose_kernels) else None
         sleep_v2, wake_v2, sleep_steps = self._sleep_arguments()
         bar = output.Progress(steps, progress)
         pchunk = max(1, int(3e6 // max(self.n_particles, 1)))
@@ -787,7 +843,9 @@ class Simulation:
                     todo = min(todo, cb_steps - done % cb_steps)
                 if bar.enabled:
                     todo = min(todo, pchunk)
-                kernel = run_steps if parallel else run_steps_serial
+                threaded = chooser.pick() if chooser is not None else parallel
+                kernel = run_steps if threaded else run_steps_serial
+                t_call = time.perf_counter()
                 n_done, status, max_step = kernel(
                     todo, start_at_force, self._dt, self._pos, self._vel, self._omega, self._force,
                     self._torque, self._xref, self._radius, self._mass, self._inv_mass,
@@ -801,6 +859,8 @@ class Simulation:
                     self._gravity,
                     rho_w, mu_w, mu_spin, self._box_len, self._periodic, 0.5 * self._skin,
                     chunk_disp, chunk_step)
+                if chooser is not None:
+                    chooser.record(threaded, time.perf_counter() - t_call, n_done)
                 if max_step > 0.5 * self._skin and not warned:
                     warned = True
                     warnings.warn(f"a particle moved {max_step:.3g} m in one step, more than half the "
