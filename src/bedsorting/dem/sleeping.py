@@ -52,13 +52,19 @@ class Sleep:
     speed : float
         Froude number of the quiet speed ``u_s = speed sqrt(g d)`` (and of the surface speed
         of the spin).  Default 1e-3: 0.12 mm/s for a 1.5 mm fine, about 1/1000 of its
-        settling velocity in water and 1/50 of the pulse protocol's settling speed.
+        settling velocity in water and 1/50 of the pulse protocol's settling speed; a pile put
+        to sleep carries its weight to 1e-3.  At 1e-2 grains fall asleep a little before their
+        contacts have taken the full load (a pile carries 98.4 % of its weight); pulse outcomes
+        do not change (``benchmarks/sleeping_check.py``: 12 runs at d/D 0.15-0.45 within the
+        bed-to-bed spread, no systematic shift) at half the cost where fines percolate, which
+        is why the ``closure-saturation`` preset sleeps at 1e-2.
     time : float, s
         How long a particle must stay quiet before it falls asleep (default 0.05 s: about
         4 ``sqrt(d/g)`` for a 1.5 mm fine, and hundreds of contact durations).
     wake : float
         A sleeper wakes when it touches a grain faster than ``wake`` times the quiet speed
-        (default 10: 1.2 mm/s for a 1.5 mm fine, about 1/100 of its settling velocity).
+        (default 10: 1.2 mm/s for a 1.5 mm fine at the default speed, about 1/100 of its
+        settling velocity).
     """
 
     speed: float = 1.0e-3
