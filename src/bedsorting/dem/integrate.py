@@ -29,6 +29,7 @@ from numba import prange
 from ._numba import FASTMATH, compiled_twice, njit
 from .contact import hertz_mindlin
 from .fluid import drag_force, drag_torque
+from .neighbour import min_image
 from .walls import wall_forces
 
 __all__ = ["run_steps", "run_steps_serial", "compute_forces", "compute_forces_serial",
@@ -57,19 +58,9 @@ def _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep,
         if fi and (frozen[j] or asleep[j] != 0):
             continue        # read by no gather: both members rest
         pair_hd[k] = -1.0
-        dx = xi - pos[j, 0]
-        dy = yi - pos[j, 1]
+        dx = min_image(xi - pos[j, 0], lx, px)
+        dy = min_image(yi - pos[j, 1], ly, py)
         dz = zi - pos[j, 2]
-        if px:
-            if dx > 0.5 * lx:
-                dx -= lx
-            elif dx < -0.5 * lx:
-                dx += lx
-        if py:
-            if dy > 0.5 * ly:
-                dy -= ly
-            elif dy < -0.5 * ly:
-                dy += ly
         rj = radius[j]
         rsum = ri + rj
         r2 = dx * dx + dy * dy + dz * dz

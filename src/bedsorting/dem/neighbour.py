@@ -39,6 +39,9 @@ __all__ = ["assign_levels", "build_grids", "build_neighbour_list", "build_neighb
            "update_neighbour_list", "update_neighbour_list_serial"]
 
 
+_NONE = np.zeros(0, np.bool_)        # no "moved" test in _scan
+
+
 def assign_levels(radius: np.ndarray, max_levels: int = 12):
     """Size class of each particle and the largest radius of each class.
 
@@ -147,24 +150,41 @@ def _wrap(c, n):
     return c
 
 
+@njit(cache=True, inline="always")
+def min_image(d, length, periodic):
+    """One component of a separation under the minimum-image convention (``periodic``:
+    folded into ``[-length/2, length/2]``)."""
+    if periodic:
+        if d > 0.5 * length:
+            return d - length
+        if d < -0.5 * length:
+            return d + length
+    return d
+
+
 @njit(cache=True)
-def _search(i, lv_first, lv_last, pos, radius, frozen, rmax, skin, box_len, periodic,
-            g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start):
-    """Neighbours of ``i`` in levels ``lv_first..lv_last`` (in ``lv_first``, its own level,
-    only ``j > i``; never a frozen ``j`` of a frozen ``i``); written to ``out[start:]`` if
-    ``out`` is non-empty (count mode otherwise).  Returns the count."""
+def _scan(p, lv_first, lv_last, own_level, after, moved, pos, radius, frozen, rmax, skin, box_len,
+          periodic, g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start):
+    """The particles ``q`` within ``R_p + R_q + skin`` of ``p`` in levels ``lv_first..lv_last``,
+    never two frozen ones; in level ``own_level`` only ``q > p`` (``after``) or ``q < p``;
+    never a ``q`` with ``moved[q]`` (an empty ``moved``: no such test).  Written to
+    ``out[start:]`` if ``out`` is non-empty (count mode otherwise).  Returns the count.
+
+    The test reads the same bits from either member's side (``a - b = -(b - a)`` and the
+    minimum image is symmetric), so a pair found from ``q`` is found from ``p``."""
     count = 0
-    fi = frozen[i]
+    fp = frozen[p]
     write = out.shape[0] > 0
-    xi = pos[i, 0]; yi = pos[i, 1]; zi = pos[i, 2]
-    ri = radius[i]
+    skip_moved = moved.shape[0] > 0
+    xp = pos[p, 0]; yp = pos[p, 1]; zp = pos[p, 2]
+    rp = radius[p]
     lx = box_len[0]; ly = box_len[1]; lz = box_len[2]
     px = periodic[0]; py = periodic[1]; pz = periodic[2]
     for lv in range(lv_first, lv_last + 1):
-        cut = ri + rmax[lv] + skin
-        ax0, ax1 = _range(xi, cut, g_lo[lv, 0], g_cell[lv, 0], g_n[lv, 0], px)
-        ay0, ay1 = _range(yi, cut, g_lo[lv, 1], g_cell[lv, 1], g_n[lv, 1], py)
-        az0, az1 = _range(zi, cut, g_lo[lv, 2], g_cell[lv, 2], g_n[lv, 2], pz)
+        cut = rp + rmax[lv] + skin
+        ax0, ax1 = _range(xp, cut, g_lo[lv, 0], g_cell[lv, 0], g_n[lv, 0], px)
+        ay0, ay1 = _range(yp, cut, g_lo[lv, 1], g_cell[lv, 1], g_n[lv, 1], py)
+        az0, az1 = _range(zp, cut, g_lo[lv, 2], g_cell[lv, 2], g_n[lv, 2], pz)
         nx = g_n[lv, 0]; ny = g_n[lv, 1]; nz = g_n[lv, 2]
         for cz in range(az0, az1 + 1):
             kz = _wrap(cz, nz) if pz else cz
@@ -175,92 +195,37 @@ def _search(i, lv_first, lv_last, pos, radius, frozen, rmax, skin, box_len, peri
                     kx = _wrap(cx, nx) if px else cx
                     c = base + kx
                     for s in range(cell_start[c], cell_start[c + 1]):
-                        j = cell_items[s]
-                        if (lv == lv_first and j <= i) or (fi and frozen[j]):
+                        q = cell_items[s]
+                        if lv == own_level and ((q <= p) if after else (q >= p)):
                             continue
-                        dx = xi - pos[j, 0]
-                        dy = yi - pos[j, 1]
-                        dz = zi - pos[j, 2]
-                        if px:
-                            if dx > 0.5 * lx:
-                                dx -= lx
-                            elif dx < -0.5 * lx:
-                                dx += lx
-                        if py:
-                            if dy > 0.5 * ly:
-                                dy -= ly
-                            elif dy < -0.5 * ly:
-                                dy += ly
-                        if pz:
-                            if dz > 0.5 * lz:
-                                dz -= lz
-                            elif dz < -0.5 * lz:
-                                dz += lz
-                        rc = ri + radius[j] + skin
+                        if (fp and frozen[q]) or (skip_moved and moved[q]):
+                            continue
+                        dx = min_image(xp - pos[q, 0], lx, px)
+                        dy = min_image(yp - pos[q, 1], ly, py)
+                        dz = min_image(zp - pos[q, 2], lz, pz)
+                        rc = rp + radius[q] + skin
                         if dx * dx + dy * dy + dz * dz < rc * rc:
                             if write:
-                                out[start + count] = j
+                                out[start + count] = q
                             count += 1
     return count
 
 
-@njit(cache=True)
-def _search_owners(j, moved, pos, radius, frozen, level, rmax, skin, box_len, periodic,
+@njit(cache=True, inline="always")
+def _search(i, nlev, level, pos, radius, frozen, rmax, skin, box_len, periodic,
+            g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start):
+    """The row of ``i``: its neighbours in its own level after it and in every larger level."""
+    return _scan(i, level[i], nlev - 1, level[i], True, _NONE, pos, radius, frozen, rmax, skin, box_len,
+                 periodic, g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start)
+
+
+@njit(cache=True, inline="always")
+def _search_owners(j, moved, level, pos, radius, frozen, rmax, skin, box_len, periodic,
                    g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start):
-    """The unmoved particles ``i`` whose row owns a pair with ``j`` (levels below ``level[j]``,
-    or its own level with ``i < j``; never two frozen ones), as :func:`_search` would list
-    ``j`` in their rows; written to ``out[start:]`` if ``out`` is non-empty.  Returns the count."""
-    count = 0
-    fj = frozen[j]
-    lj = level[j]
-    write = out.shape[0] > 0
-    xj = pos[j, 0]; yj = pos[j, 1]; zj = pos[j, 2]
-    rj = radius[j]
-    lx = box_len[0]; ly = box_len[1]; lz = box_len[2]
-    px = periodic[0]; py = periodic[1]; pz = periodic[2]
-    for lv in range(0, lj + 1):
-        cut = rj + rmax[lv] + skin
-        ax0, ax1 = _range(xj, cut, g_lo[lv, 0], g_cell[lv, 0], g_n[lv, 0], px)
-        ay0, ay1 = _range(yj, cut, g_lo[lv, 1], g_cell[lv, 1], g_n[lv, 1], py)
-        az0, az1 = _range(zj, cut, g_lo[lv, 2], g_cell[lv, 2], g_n[lv, 2], pz)
-        nx = g_n[lv, 0]; ny = g_n[lv, 1]; nz = g_n[lv, 2]
-        for cz in range(az0, az1 + 1):
-            kz = _wrap(cz, nz) if pz else cz
-            for cy in range(ay0, ay1 + 1):
-                ky = _wrap(cy, ny) if py else cy
-                base = g_off[lv] + (kz * ny + ky) * nx
-                for cx in range(ax0, ax1 + 1):
-                    kx = _wrap(cx, nx) if px else cx
-                    c = base + kx
-                    for s in range(cell_start[c], cell_start[c + 1]):
-                        i = cell_items[s]
-                        if moved[i] or (lv == lj and i >= j) or (fj and frozen[i]):
-                            continue
-                        # the distance as _search computes it from i's side
-                        dx = pos[i, 0] - xj
-                        dy = pos[i, 1] - yj
-                        dz = pos[i, 2] - zj
-                        if px:
-                            if dx > 0.5 * lx:
-                                dx -= lx
-                            elif dx < -0.5 * lx:
-                                dx += lx
-                        if py:
-                            if dy > 0.5 * ly:
-                                dy -= ly
-                            elif dy < -0.5 * ly:
-                                dy += ly
-                        if pz:
-                            if dz > 0.5 * lz:
-                                dz -= lz
-                            elif dz < -0.5 * lz:
-                                dz += lz
-                        rc = radius[i] + rj + skin
-                        if dx * dx + dy * dy + dz * dz < rc * rc:
-                            if write:
-                                out[start + count] = i
-                            count += 1
-    return count
+    """The unmoved particles whose row owns a pair with ``j``: in smaller levels, or in its own
+    level before it."""
+    return _scan(j, 0, level[j], level[j], False, moved, pos, radius, frozen, rmax, skin, box_len,
+                 periodic, g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start)
 
 
 @njit(cache=True)
@@ -343,7 +308,7 @@ def _build_neighbour_list_py(pos, radius, frozen, level, rmax, skin, box_lo, box
     empty = np.zeros(0, np.int32)
     count = np.zeros(n, np.int64)
     for i in prange(n):
-        count[i] = _search(i, level[i], nlev - 1, pos, radius, frozen, rmax, skin, box_len, periodic,
+        count[i] = _search(i, nlev, level, pos, radius, frozen, rmax, skin, box_len, periodic,
                            g_lo, g_cell, g_n, g_off, cell_start, cell_items, empty, 0)
     offsets = np.zeros(n + 1, np.int64)
     for i in range(n):
@@ -351,7 +316,7 @@ def _build_neighbour_list_py(pos, radius, frozen, level, rmax, skin, box_lo, box
     nbr = np.empty(offsets[n], np.int32)
     for i in prange(n):
         if count[i] > 0:
-            _search(i, level[i], nlev - 1, pos, radius, frozen, rmax, skin, box_len, periodic,
+            _search(i, nlev, level, pos, radius, frozen, rmax, skin, box_len, periodic,
                     g_lo, g_cell, g_n, g_off, cell_start, cell_items, nbr, offsets[i])
     # transposed index: for each j, the entries (i, j) in ascending entry order
     t_offsets, t_entries, t_rows = _transpose(offsets, nbr)
@@ -390,7 +355,7 @@ def _update_neighbour_list_py(pos, radius, frozen, level, rmax, skin, box_lo, bo
     # the unmoved owners of the pairs of each moved particle (CSR over moved_idx)
     o_count = np.zeros(nm, np.int64)
     for a in prange(nm):
-        o_count[a] = _search_owners(moved_idx[a], moved, pos, radius, frozen, level, rmax, skin, box_len,
+        o_count[a] = _search_owners(moved_idx[a], moved, level, pos, radius, frozen, rmax, skin, box_len,
                                     periodic, g_lo, g_cell, g_n, g_off, cell_start, cell_items, empty, 0)
     o_off = np.zeros(nm + 1, np.int64)
     for a in range(nm):
@@ -398,13 +363,13 @@ def _update_neighbour_list_py(pos, radius, frozen, level, rmax, skin, box_lo, bo
     owners = np.empty(o_off[nm], np.int32)
     for a in prange(nm):
         if o_count[a] > 0:
-            _search_owners(moved_idx[a], moved, pos, radius, frozen, level, rmax, skin, box_len, periodic,
+            _search_owners(moved_idx[a], moved, level, pos, radius, frozen, rmax, skin, box_len, periodic,
                            g_lo, g_cell, g_n, g_off, cell_start, cell_items, owners, o_off[a])
     # row lengths: moved rows searched, unmoved rows = kept + pairs with moved particles
     count = np.zeros(n, np.int64)
     for i in prange(n):
         if moved[i]:
-            count[i] = _search(i, level[i], nlev - 1, pos, radius, frozen, rmax, skin, box_len, periodic,
+            count[i] = _search(i, nlev, level, pos, radius, frozen, rmax, skin, box_len, periodic,
                                g_lo, g_cell, g_n, g_off, cell_start, cell_items, empty, 0)
         else:
             c = 0
@@ -425,7 +390,7 @@ def _update_neighbour_list_py(pos, radius, frozen, level, rmax, skin, box_lo, bo
         k = new_off[i]
         if moved[i]:
             if count[i] > 0:
-                _search(i, level[i], nlev - 1, pos, radius, frozen, rmax, skin, box_len, periodic,
+                _search(i, nlev, level, pos, radius, frozen, rmax, skin, box_len, periodic,
                         g_lo, g_cell, g_n, g_off, cell_start, cell_items, new_nbr, k)
             for q in range(k, new_off[i + 1]):
                 fresh[q] = 1
