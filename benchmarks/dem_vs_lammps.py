@@ -277,6 +277,10 @@ def main_comparison(args, work: Path) -> None:
                                               f"log.bench{ranks}")
         s = Simulation.load_checkpoint(ckpt)
         s._threads = ranks
+        # the threaded build throughout: what the threads give.  A run's kernel choice
+        # (Simulation.choose_kernels) would spend its first calls timing the one-thread build,
+        # a large share of 2,000 steps; later it re-times that build once every 25 calls.
+        s.choose_kernels = False
         s.run(steps=10)                        # warm caches (kernels are compiled already)
         ours[f"bench{ranks}"] = timed_run(s, args.nbench)
 

@@ -130,7 +130,10 @@ def _run(args) -> int:
         code = _under_mpirun(args)
         if code is not None:
             return code
-    result = run(cfg, out, progress=False if args.no_progress else None)
+    try:
+        result = run(cfg, out, progress=False if args.no_progress else None)
+    except KeyboardInterrupt:
+        return 130          # the runner has logged where the run stands and how to resume it
     m = result.manifest
     c = m.get("counts", {})
     print(f"{result.folder.path}: {m['status']} ({m.get('stop_reason')}); {len(m['snapshots'])} snapshots; "

@@ -461,6 +461,18 @@ class Simulation:
         return self._n_rebuilds + self._n_updates
 
     @property
+    def kernel_timings(self) -> dict | None:
+        """Recent time per step (s) of the threaded and of the one-thread build of the step
+        loop, as timed to choose between them (:attr:`choose_kernels`), and which one runs;
+        ``None`` until both were timed (one thread, or the choice switched off)."""
+        c = self._chooser
+        if c.steps[True] == 0 or c.steps[False] == 0:
+            return None
+        threaded, serial = c.per_step(True), c.per_step(False)
+        return {"threaded": threaded, "one_thread": serial,
+                "running": "threaded" if threaded <= serial else "one_thread"}
+
+    @property
     def n_list_updates(self) -> int:
         """Neighbour-list builds that searched only around the particles that moved since the
         last build (:func:`.neighbour.update_neighbour_list`)."""

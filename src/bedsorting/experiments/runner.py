@@ -423,6 +423,15 @@ def _run_locked(cfg: RunConfig, folder: RunFolder, lock: FolderLock, progress, e
     try:
         bed = _ensure_bed(cfg, folder, manifest, log, progress, shared_bed)
         _feed(cfg, folder, manifest, bed, log, progress)
+    except KeyboardInterrupt:
+        manifest["status"] = "interrupted"
+        manifest["error"] = "KeyboardInterrupt"
+        ck = manifest.get("checkpoint")
+        log("interrupted; " + (f"resumes from its checkpoint at t = {ck['time']:.6g} s" if ck else
+                               "no checkpoint yet: resumes from the start") + f" with: bedsorting dem run {folder.path}")
+        folder.write_manifest(manifest)
+        log.flush()
+        raise
     except BaseException as exc:
         manifest["status"] = "failed"
         manifest["error"] = f"{type(exc).__name__}: {exc}"
@@ -723,6 +732,9 @@ class _FeedingRun:
         if timings["feed_wall_s"] > 0:
             timings["particle_steps_per_s"] = timings["particle_steps"] / timings["feed_wall_s"]
             timings["sim_s_per_wall_h"] = float(self.sim.time) / timings["feed_wall_s"] * 3600.0
+        kernels = getattr(self.sim, "kernel_timings", None)     # native engine on several threads
+        if kernels is not None:
+            timings["kernel_s_per_step"] = kernels
         self.manifest["counts"] = self.counts()
         self.folder.write_manifest(self.manifest)
         self.log.flush()
