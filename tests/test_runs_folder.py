@@ -150,6 +150,44 @@ def test_killed_run_resumes_bit_identical(reference, tmp_path):
     assert "resuming" in (out / "run.log").read_text()
 
 
+def test_interrupted_run_says_how_to_resume_and_resumes_bit_identical(reference, tmp_path):
+    """Ctrl-C (SIGINT): exit status 130 without a traceback, status 'interrupted', the log names
+    the checkpoint and the command that resumes it; the resumed run ends as the uninterrupted one."""
+    cfg, ref = reference
+    config_file = tmp_path / "short.toml"
+    config_file.write_text(cfg.to_toml())
+    out = tmp_path / "interrupted"
+    code = "import sys; from bedsorting.cli import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.Popen([sys.executable, "-c", code, "dem", "run", str(config_file), "--out", str(out),
+                             "--no-progress"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    manifest_path = out / "manifest.json"
+    deadline = time.time() + 120
+    sent = False
+    while time.time() < deadline and proc.poll() is None:
+        if manifest_path.is_file():
+            try:
+                manifest = json.loads(manifest_path.read_text())
+            except json.JSONDecodeError:
+                raise AssertionError("manifest.json was half written")
+            ck = manifest.get("checkpoint")
+            if ck is not None and ck["step"] > 0 and manifest["status"] == "running":
+                os.kill(proc.pid, signal.SIGINT)
+                sent = True
+                break
+        time.sleep(0.005)
+    _, err = proc.communicate(timeout=60)
+    assert sent, f"the run ended before it could be interrupted: {err.decode()[-2000:]}"
+    assert proc.returncode == 130 and "Traceback" not in err.decode()
+    manifest = json.loads(manifest_path.read_text())
+    assert manifest["status"] == "interrupted"
+    log = (out / "run.log").read_text()
+    assert "interrupted; resumes from its checkpoint at t = " in log and f"bedsorting dem run {out}" in log
+    resumed = run(cfg, out, echo=None)
+    assert resumed.status == "completed" and resumed.manifest["resumes"] == 1
+    a, b = ref.final_snapshot(), resumed.final_snapshot()
+    assert np.array_equal(a.ids, b.ids) and np.array_equal(a.positions, b.positions)
+
+
 def test_open_floor_counts_lost_fines(tmp_path):
     """A thin frozen bed on an open floor: fines that fall through are removed and counted."""
     base = {"domain.length": 0.03, "domain.width": 0.03, "domain.height": 0.1, "bed.thickness": 0.015,
