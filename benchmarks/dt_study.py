@@ -80,6 +80,16 @@ def regime(fraction: float, out: Path, seed: int = 1) -> tuple[np.ndarray, float
     return split, float(pulses.beta()[-1, 0]), time.perf_counter() - t0
 
 
+def regime_or_failure(fraction: float, out: Path, seed: int):
+    """:func:`regime`, or NaNs when the run fails (a gravel bed that does not settle at this time
+    step is a result of the study too: printed, left out of the means, and the fraction fails)."""
+    try:
+        return regime(fraction, out, seed)
+    except ValueError as exc:
+        print(f"dt_fraction {fraction:g}, bed {seed}: FAILED: {exc}", flush=True)
+        return np.full(3, np.nan), float("nan"), 0.0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("runs/dt-study"))
@@ -91,12 +101,13 @@ def main(argv=None) -> int:
     for f in args.fractions:
         e1, e2 = restitution(f, 0.01), restitution(f, 0.002)
         p = packing(f)
-        per_bed = [regime(f, args.out, seed) for seed in args.seeds]
+        per_bed = [regime_or_failure(f, args.out, seed) for seed in args.seeds]
         for seed, (sp, b, w) in zip(args.seeds, per_bed):
-            print(f"dt_fraction {f:g}, bed {seed}: d/D 0.3 split " + "/".join(f"{v:.3f}" for v in sp)
-                  + f", surface beta {b:.3f} ({w:.0f} s)", flush=True)
-        split = np.mean([sp for sp, _, _ in per_bed], axis=0)
-        beta = float(np.mean([b for _, b, _ in per_bed]))
+            if np.isfinite(b):
+                print(f"dt_fraction {f:g}, bed {seed}: d/D 0.3 split " + "/".join(f"{v:.3f}" for v in sp)
+                      + f", surface beta {b:.3f} ({w:.0f} s)", flush=True)
+        split = np.nanmean([sp for sp, _, _ in per_bed], axis=0)
+        beta = float(np.nanmean([b for _, b, _ in per_bed]))
         wall = float(np.sum([w for _, _, w in per_bed]))
         rows.append((f, e1, e2, p, split, beta, wall, per_bed))
         print(f"dt_fraction {f:g}: e {e1:.4f} (1 cm) {e2:.4f} (2 mm); porosity {p:.4f}", flush=True)
@@ -107,8 +118,8 @@ def main(argv=None) -> int:
           f"{args.seeds}) | surface beta | run wall s | passes |")
     print("|---|---|---|---|---|---|---|---|")
     best = ref[0]
-    for f, e1, e2, p, split, beta, wall, _ in rows:
-        ok = (abs(e1 / E - 1) <= 0.01 and abs(e2 / E - 1) <= 0.01 and abs(p - ref[3]) <= PACKING_SPREAD
+    for f, e1, e2, p, split, beta, wall, per_bed in rows:
+        ok = (all(np.isfinite(b) for _, b, _ in per_bed) and abs(e1 / E - 1) <= 0.01 and abs(e2 / E - 1) <= 0.01 and abs(p - ref[3]) <= PACKING_SPREAD
               and np.abs(split - ref[4]).max() <= SPLIT_SPREAD and abs(beta - ref[5]) <= BETA_SPREAD)
         if ok:
             best = max(best, f)
@@ -124,6 +135,7 @@ def main(argv=None) -> int:
 def paired(ref_values, values) -> tuple[float, float, int]:
     """Mean bed-by-bed difference, its standard error and how many beds share the mean's sign."""
     d = np.asarray(values, float) - np.asarray(ref_values, float)
+    d = d[np.isfinite(d)]                                  # beds where both runs ended
     se = float(d.std(ddof=1) / np.sqrt(d.size))
     return float(d.mean()), se, int(np.sum(np.sign(d) == np.sign(d.mean())))
 
@@ -142,8 +154,9 @@ def print_paired(rows, seeds) -> None:
     for f, *_rest, per_bed in rows[1:]:
         ds = paired(ref_surface, [sp[0] for sp, _, _ in per_bed])
         db = paired(ref_beta, [b for _, b, _ in per_bed])
-        print(f"| {f:g} | {ds[0]:+.3f} +- {ds[1]:.3f} ({ds[2]}/{len(seeds)}) | "
-              f"{db[0]:+.3f} +- {db[1]:.3f} ({db[2]}/{len(seeds)}) |")
+        n = int(np.sum([np.isfinite(b) for _, b, _ in per_bed]) if ref else 0)
+        print(f"| {f:g} | {ds[0]:+.3f} +- {ds[1]:.3f} ({ds[2]}/{n}) | "
+              f"{db[0]:+.3f} +- {db[1]:.3f} ({db[2]}/{n}) |")
 
 
 if __name__ == "__main__":

@@ -55,7 +55,7 @@ class Sleep:
         settling velocity in water and 1/50 of the pulse protocol's settling speed; a pile put
         to sleep carries its weight to 1e-3.  At 1e-2 grains fall asleep a little before their
         contacts have taken the full load (a pile carries 98.4 % of its weight); pulse outcomes
-        do not change (``benchmarks/sleeping_check.py``: 12 runs at d/D 0.15-0.45 within the
+        do not change (``benchmarks/sleeping_check.py``: 13 runs at d/D 0.15-0.45 within the
         bed-to-bed spread, no systematic shift) at half the cost where fines percolate, which
         is why the ``closure-saturation`` preset sleeps at 1e-2.
     time : float, s
