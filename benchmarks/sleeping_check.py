@@ -162,13 +162,12 @@ def print_paired(rows) -> None:
     """Whether sleeping shifts results one way: the mean over the runs of (with - without) in the
     final surface share and surface ``beta``, its standard error and how many runs share the
     sign (a shift within each run's spread can still be systematic)."""
+    from dt_study import paired          # benchmarks/ is the script's folder, on sys.path
+
     print("\nwith - without sleeping over the runs: mean +- standard error (runs with that sign)")
-    for name, k in (("surface share", lambda r: (r[2]["split"][0], r[1]["split"][0])),
-                    ("surface beta", lambda r: (r[2]["beta"][0], r[1]["beta"][0]))):
-        d = np.array([a - b for a, b in map(k, rows)])
-        se = d.std(ddof=1) / np.sqrt(d.size)
-        same = int(np.sum(np.sign(d) == np.sign(d.mean())))
-        print(f"  {name}: {d.mean():+.4f} +- {se:.4f} ({same}/{d.size})")
+    for name, key in (("surface share", "split"), ("surface beta", "beta")):
+        mean, se, same = paired([r[1][key][0] for r in rows], [r[2][key][0] for r in rows])
+        print(f"  {name}: {mean:+.4f} +- {se:.4f} ({same}/{len(rows)})")
 
 
 def _figure(rows, path: Path) -> None:

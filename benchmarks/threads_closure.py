@@ -28,10 +28,14 @@ import numpy as np
 
 
 def last_checkpoint(folder: Path) -> Path:
-    found = sorted((folder / "checkpoints").glob("ckpt_*.npz"))
-    if not found:
-        raise SystemExit(f"{folder}: no checkpoints/ckpt_*.npz (a run folder of bedsorting dem run)")
-    return found[-1]
+    """The engine checkpoint the run folder's manifest names (checked to lie in the folder)."""
+    from bedsorting.experiments.runner import RunFolder
+
+    run = RunFolder(folder)
+    entry = (run.read_manifest() or {}).get("checkpoint")
+    if entry is None:
+        raise SystemExit(f"{folder}: its manifest names no checkpoint (a run folder of bedsorting dem run)")
+    return run.inside(entry["engine"], "checkpoint.engine", "checkpoints")
 
 
 def main(argv=None) -> int:

@@ -98,17 +98,19 @@ def _all_files(path: Path) -> list[Path]:
     return [p for p in path.rglob("*") if p.is_file()]
 
 
-def test_killed_run_resumes_bit_identical(reference, tmp_path):
-    cfg, ref = reference
+def _signal_once_checkpointed(cfg, tmp_path, name, sig):
+    """Start ``bedsorting dem run`` of ``cfg`` in ``tmp_path/name``; send ``sig`` once the feeding
+    phase has written a checkpoint.  Returns the process (ended), its stderr, the run folder and
+    the time of that checkpoint (None: the run ended first)."""
     config_file = tmp_path / "short.toml"
     config_file.write_text(cfg.to_toml())
-    out = tmp_path / "killed"
+    out = tmp_path / name
     code = "import sys; from bedsorting.cli import main; sys.exit(main(sys.argv[1:]))"
     proc = subprocess.Popen([sys.executable, "-c", code, "dem", "run", str(config_file), "--out", str(out),
                              "--no-progress"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     manifest_path = out / "manifest.json"
     deadline = time.time() + 120
-    killed_at = None
+    signalled_at = None
     while time.time() < deadline and proc.poll() is None:
         if manifest_path.is_file():
             try:
@@ -117,12 +119,19 @@ def test_killed_run_resumes_bit_identical(reference, tmp_path):
                 raise AssertionError("manifest.json was half written")
             ck = manifest.get("checkpoint")
             if ck is not None and ck["step"] > 0 and manifest["status"] == "running":
-                os.kill(proc.pid, signal.SIGKILL)
-                killed_at = ck["time"]
+                os.kill(proc.pid, sig)
+                signalled_at = ck["time"]
                 break
         time.sleep(0.005)
-    proc.wait(timeout=30)
-    assert killed_at is not None, f"the run ended before it could be killed: {proc.stderr.read().decode()[-2000:]}"
+    _, err = proc.communicate(timeout=60)
+    return proc, err.decode(), out, signalled_at
+
+
+def test_killed_run_resumes_bit_identical(reference, tmp_path):
+    cfg, ref = reference
+    proc, err, out, killed_at = _signal_once_checkpointed(cfg, tmp_path, "killed", signal.SIGKILL)
+    manifest_path = out / "manifest.json"
+    assert killed_at is not None, f"the run ended before it could be killed: {err[-2000:]}"
     assert proc.returncode == -signal.SIGKILL
     manifest = json.loads(manifest_path.read_text())
     assert manifest["status"] == "running" and killed_at < 0.5
@@ -154,30 +163,10 @@ def test_interrupted_run_says_how_to_resume_and_resumes_bit_identical(reference,
     """Ctrl-C (SIGINT): exit status 130 without a traceback, status 'interrupted', the log names
     the checkpoint and the command that resumes it; the resumed run ends as the uninterrupted one."""
     cfg, ref = reference
-    config_file = tmp_path / "short.toml"
-    config_file.write_text(cfg.to_toml())
-    out = tmp_path / "interrupted"
-    code = "import sys; from bedsorting.cli import main; sys.exit(main(sys.argv[1:]))"
-    proc = subprocess.Popen([sys.executable, "-c", code, "dem", "run", str(config_file), "--out", str(out),
-                             "--no-progress"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc, err, out, interrupted_at = _signal_once_checkpointed(cfg, tmp_path, "interrupted", signal.SIGINT)
     manifest_path = out / "manifest.json"
-    deadline = time.time() + 120
-    sent = False
-    while time.time() < deadline and proc.poll() is None:
-        if manifest_path.is_file():
-            try:
-                manifest = json.loads(manifest_path.read_text())
-            except json.JSONDecodeError:
-                raise AssertionError("manifest.json was half written")
-            ck = manifest.get("checkpoint")
-            if ck is not None and ck["step"] > 0 and manifest["status"] == "running":
-                os.kill(proc.pid, signal.SIGINT)
-                sent = True
-                break
-        time.sleep(0.005)
-    _, err = proc.communicate(timeout=60)
-    assert sent, f"the run ended before it could be interrupted: {err.decode()[-2000:]}"
-    assert proc.returncode == 130 and "Traceback" not in err.decode()
+    assert interrupted_at is not None, f"the run ended before it could be interrupted: {err[-2000:]}"
+    assert proc.returncode == 130 and "Traceback" not in err
     manifest = json.loads(manifest_path.read_text())
     assert manifest["status"] == "interrupted"
     log = (out / "run.log").read_text()

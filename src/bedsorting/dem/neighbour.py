@@ -229,6 +229,15 @@ def _search_owners(j, moved, level, pos, radius, frozen, rmax, skin, box_len, pe
 
 
 @njit(cache=True)
+def _offsets_of(count):
+    """CSR offsets (``len(count) + 1``) of rows of ``count`` entries."""
+    offsets = np.zeros(count.shape[0] + 1, np.int64)
+    for i in range(count.shape[0]):
+        offsets[i + 1] = offsets[i] + count[i]
+    return offsets
+
+
+@njit(cache=True)
 def _transpose(offsets, nbr):
     """Transposed index of a CSR half list: ``t_offsets``, ``t_entries``, ``t_rows``."""
     n = offsets.shape[0] - 1
@@ -310,9 +319,7 @@ def _build_neighbour_list_py(pos, radius, frozen, level, rmax, skin, box_lo, box
     for i in prange(n):
         count[i] = _search(i, nlev, level, pos, radius, frozen, rmax, skin, box_len, periodic,
                            g_lo, g_cell, g_n, g_off, cell_start, cell_items, empty, 0)
-    offsets = np.zeros(n + 1, np.int64)
-    for i in range(n):
-        offsets[i + 1] = offsets[i] + count[i]
+    offsets = _offsets_of(count)
     nbr = np.empty(offsets[n], np.int32)
     for i in prange(n):
         if count[i] > 0:
@@ -357,9 +364,7 @@ def _update_neighbour_list_py(pos, radius, frozen, level, rmax, skin, box_lo, bo
     for a in prange(nm):
         o_count[a] = _search_owners(moved_idx[a], moved, level, pos, radius, frozen, rmax, skin, box_len,
                                     periodic, g_lo, g_cell, g_n, g_off, cell_start, cell_items, empty, 0)
-    o_off = np.zeros(nm + 1, np.int64)
-    for a in range(nm):
-        o_off[a + 1] = o_off[a] + o_count[a]
+    o_off = _offsets_of(o_count)
     owners = np.empty(o_off[nm], np.int32)
     for a in prange(nm):
         if o_count[a] > 0:
@@ -380,9 +385,7 @@ def _update_neighbour_list_py(pos, radius, frozen, level, rmax, skin, box_lo, bo
     kept = count.copy()
     for q in range(o_off[nm]):
         count[owners[q]] += 1
-    new_off = np.zeros(n + 1, np.int64)
-    for i in range(n):
-        new_off[i + 1] = new_off[i] + count[i]
+    new_off = _offsets_of(count)
     new_nbr = np.empty(new_off[n], np.int32)
     new_hist = np.zeros((new_off[n], 3))
     fresh = np.zeros(new_off[n], np.uint8)          # entries whose history is carried by ids

@@ -75,11 +75,16 @@ class _KernelChooser:
     def pick(self) -> bool:
         """``True``: the threaded build for the next call."""
         self.calls += 1
-        for threaded in (True, False):
-            if self.seen[threaded] < 2 or self.steps[threaded] == 0:
-                return threaded
-        best = self.per_step(True) <= self.per_step(False)
+        best = self.prefers_threaded()
+        if best is None:                      # time the threaded build first, then the other
+            return self.steps[True] == 0
         return (not best) if self.calls % self.probe_every == 0 else best
+
+    def prefers_threaded(self) -> bool | None:
+        """Whether the threaded build timed faster; ``None`` until both builds were timed."""
+        if self.steps[True] == 0 or self.steps[False] == 0:
+            return None
+        return self.per_step(True) <= self.per_step(False)
 
     def record(self, threaded: bool, seconds: float, steps: int) -> None:
         self.seen[threaded] += 1
@@ -280,7 +285,9 @@ class Simulation:
         self._n_rebuilds = 0          # full builds (every sort_every-th sorts the particles)
         self._n_updates = 0           # updates of the list around the particles that moved
         self._chooser = _KernelChooser()
-        self._full_rebuild = True     # the next build must be a full one (frozen flags changed)
+        self._full_rebuild = True     # the next build must be a full one: particles, their order,
+                                      # frozen flags or the skin changed since the last
+        self._levels = None           # size classes of the last full build (assign_levels)
         self.removed_ids: list[int] = []
         self._alloc(0)
 
@@ -329,6 +336,7 @@ class Simulation:
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[index]))
         self._old_index = self._old_index[index]
         self._order = None
+        self._full_rebuild = True
 
     def _derived(self, radius, mtype):
         rho = np.array([m.density for m in self._materials])[mtype]
@@ -466,11 +474,11 @@ class Simulation:
         loop, as timed to choose between them (:attr:`choose_kernels`), and which one runs;
         ``None`` until both were timed (one thread, or the choice switched off)."""
         c = self._chooser
-        if c.steps[True] == 0 or c.steps[False] == 0:
+        best = c.prefers_threaded()
+        if best is None:
             return None
-        threaded, serial = c.per_step(True), c.per_step(False)
-        return {"threaded": threaded, "one_thread": serial,
-                "running": "threaded" if threaded <= serial else "one_thread"}
+        return {"threaded": c.per_step(True), "one_thread": c.per_step(False),
+                "running": "threaded" if best else "one_thread"}
 
     @property
     def n_list_updates(self) -> int:
@@ -576,6 +584,7 @@ class Simulation:
         for name in self._PER_PARTICLE:
             setattr(self, name, np.ascontiguousarray(np.concatenate([getattr(self, name), extra[name]])))
         self._old_index = np.concatenate([self._old_index, np.full(n, -1, np.int64)])
+        self._full_rebuild = True
         self._order = None
         self._list_valid = False
         self._forces_valid = False
@@ -714,14 +723,15 @@ class Simulation:
         # else an update around the particles that moved (asleep and frozen ones do not)
         sort_due = (self._n_rebuilds + self._n_updates) % self._sort_every == 0 and n > 1
         moved = None
-        if not (self._full_rebuild or sort_due or self._xref.shape != self._pos.shape
-                or not np.array_equal(self._old_index, np.arange(n))):
+        if not (self._full_rebuild or sort_due):
             moved = np.any(self._pos != self._xref, axis=1)
             if int(moved.sum()) > n // 3:      # past ~0.4 n an update costs more than a build
                 moved = None
         if moved is not None:
             # only some particles moved (the others sleep or are frozen): update the list
-            level, rmax = assign_levels(self._radius)
+            if self._levels is None:                       # after a checkpoint was loaded
+                self._levels = assign_levels(self._radius)
+            level, rmax = self._levels
             update = update_neighbour_list if self._threaded() else update_neighbour_list_serial
             self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries, self._t_rows = update(
                 self._pos, self._radius, self._frozen, level, rmax, float(self._skin), self._box_lo,
@@ -735,7 +745,7 @@ class Simulation:
                 nk = k.max(axis=0) + 1
                 key = (k[:, 2] * nk[1] + k[:, 1]) * nk[0] + k[:, 0]
                 self._permute(np.argsort(key, kind="stable"))
-            level, rmax = assign_levels(self._radius)
+            self._levels = level, rmax = assign_levels(self._radius)
             build = build_neighbour_list if self._threaded() else build_neighbour_list_serial
             self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries, self._t_rows = build(
                 self._pos, self._radius, self._frozen, level, rmax, float(self._skin), self._box_lo, self._box_len,
@@ -757,10 +767,8 @@ class Simulation:
         thread faster."""
         if not self._parallel():
             return False
-        c = self._chooser
-        if not self.choose_kernels or c.steps[True] == 0 or c.steps[False] == 0:
-            return True
-        return c.per_step(True) <= c.per_step(False)
+        best = self._chooser.prefers_threaded() if self.choose_kernels else None
+        return best is None or best
 
     def _parallel(self) -> bool:
         if self._threads is not None:
@@ -1013,7 +1021,10 @@ class Simulation:
         sim._time_origin, sim._step_origin = st["time_origin"], st["step_origin"]
         sim._next_id, sim._n_rebuilds = st["next_id"], st["n_rebuilds"]
         sim._n_updates = st.get("n_updates", 0)
-        sim._full_rebuild = st.get("full_rebuild", True)   # older checkpoints: a full build first
+        # older checkpoints: a full build first; any: a full one if particles changed since the
+        # list was built (a checkpoint of this format before the flag followed additions)
+        sim._full_rebuild = bool(st.get("full_rebuild", True)) or not np.array_equal(
+            sim._old_index, np.arange(sim.n_particles))
         sim._list_valid, sim._forces_valid = st["list_valid"], st["forces_valid"]
         sim.removed_ids = list(st["removed_ids"])
         sim._alloc_pair_scratch()

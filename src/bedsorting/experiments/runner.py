@@ -423,19 +423,17 @@ def _run_locked(cfg: RunConfig, folder: RunFolder, lock: FolderLock, progress, e
     try:
         bed = _ensure_bed(cfg, folder, manifest, log, progress, shared_bed)
         _feed(cfg, folder, manifest, bed, log, progress)
-    except KeyboardInterrupt:
-        manifest["status"] = "interrupted"
-        manifest["error"] = "KeyboardInterrupt"
-        ck = manifest.get("checkpoint")
-        log("interrupted; " + (f"resumes from its checkpoint at t = {ck['time']:.6g} s" if ck else
-                               "no checkpoint yet: resumes from the start") + f" with: bedsorting dem run {folder.path}")
-        folder.write_manifest(manifest)
-        log.flush()
-        raise
     except BaseException as exc:
-        manifest["status"] = "failed"
         manifest["error"] = f"{type(exc).__name__}: {exc}"
-        log(f"failed: {manifest['error']}")
+        if isinstance(exc, KeyboardInterrupt):
+            manifest["status"] = "interrupted"
+            ck = manifest.get("checkpoint")
+            log("interrupted; " + (f"resumes from its checkpoint at t = {ck['time']:.6g} s" if ck else
+                                   "no checkpoint yet: resumes from the start")
+                + f" with: bedsorting dem run {folder.path}")
+        else:
+            manifest["status"] = "failed"
+            log(f"failed: {manifest['error']}")
         folder.write_manifest(manifest)
         log.flush()
         raise
