@@ -59,6 +59,30 @@ def test_multigrid_full_list_equals_brute_force_pairs():
     assert got == want
 
 
+def test_rows_longer_than_the_one_pass_buffer_give_the_same_list():
+    """A build searches each row once into a buffer of a few entries per row, sized from the old
+    list's mean row length; a longer row is searched again.  Dense spheres with a large skin (about
+    nine entries per half row): with an old list of mean 0 (a 4-entry buffer, most rows too long)
+    and of mean 30 (no row too long) the lists are the same, and hold the brute-force pairs."""
+    rng = np.random.default_rng(5)
+    n, r = 1728, np.full(1728, 5e-4)
+    pos = jittered_lattice(n, (0, 0, 0), (0.0125, 0.0125, 0.0125), 1.02e-3, rng, jitter=0.05)
+    skin = 6e-4
+    level, rmax = assign_levels(r)
+    common = (pos, r, np.zeros(n, np.bool_), level, rmax, skin, np.zeros(3), np.full(3, 0.0125),
+              np.zeros(3, np.bool_), np.arange(n, dtype=np.int64), np.full(n, -1, np.int64))
+    rest = (np.zeros(0, np.int32), np.zeros(0, np.int64), np.zeros((0, 3)))
+    short = build_neighbour_list(*common, np.zeros(n + 1, np.int64), *rest)
+    roomy = build_neighbour_list(*common, np.arange(n + 1, dtype=np.int64) * 30, *rest)
+    rows = np.diff(short[0])
+    assert (rows > 4).mean() > 0.5 and rows.max() < 64
+    for a, b in zip(short, roomy):
+        np.testing.assert_array_equal(a, b)
+    want = {(i, j) for i, j in cKDTree(pos).query_pairs(2 * 5e-4 + skin)}
+    got = {(min(i, int(j)), max(i, int(j))) for i in range(n) for j in short[1][short[0][i]:short[0][i + 1]]}
+    assert got == want
+
+
 def test_elastic_frictionless_gas_conserves_energy():
     """e = 1, mu = 0, periodic x/y between two walls: KE + Hertz energy drifts < 0.2 %."""
     mat = Material(restitution=1.0, friction=0.0)

@@ -13,7 +13,10 @@ each particle, the entries where it is the neighbour, in ascending entry order) 
 particle gather the forces of its pairs itself: the force kernel computes each pair once
 into per-entry storage, then every particle sums its own entries in a fixed order, so the
 result is race-free and bit-for-bit the same for any thread count.  Row order is fixed by
-the cell traversal (deterministic).  Each entry carries the tangential history of its
+the cell traversal (deterministic).  A full build searches each row once, into a buffer of a few
+entries per row sized from the old list's mean row length (twice it, plus 4); only a longer row is
+searched a second time, straight into the list (the same entries in the same order: about half
+the build time of a count pass followed by a write pass).  Each entry carries the tangential history of its
 contact, seen from the row's particle; on a rebuild it is carried over by matching the
 pair's stable ids (negated when the pair changed rows).  Periodic axes use the
 minimum-image convention (the box must be longer than twice the largest cutoff).
@@ -40,6 +43,7 @@ __all__ = ["assign_levels", "build_grids", "build_neighbour_list", "build_neighb
 
 
 _NONE = np.zeros(0, np.bool_)        # no "moved" test in _scan
+_ALL = np.iinfo(np.int64).max        # no cap on what _scan writes
 
 
 def assign_levels(radius: np.ndarray, max_levels: int = 12):
@@ -164,11 +168,12 @@ def min_image(d, length, periodic):
 
 @njit(cache=True)
 def _scan(p, lv_first, lv_last, own_level, after, moved, pos, radius, frozen, rmax, skin, box_len,
-          periodic, g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start):
+          periodic, g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start, cap):
     """The particles ``q`` within ``R_p + R_q + skin`` of ``p`` in levels ``lv_first..lv_last``,
     never two frozen ones; in level ``own_level`` only ``q > p`` (``after``) or ``q < p``;
-    never a ``q`` with ``moved[q]`` (an empty ``moved``: no such test).  Written to
-    ``out[start:]`` if ``out`` is non-empty (count mode otherwise).  Returns the count.
+    never a ``q`` with ``moved[q]`` (an empty ``moved``: no such test).  The first ``cap`` of
+    them are written to ``out[start:]`` if ``out`` is non-empty (count mode otherwise).
+    Returns the count (all of them, also past ``cap``).
 
     The test reads the same bits from either member's side (``a - b = -(b - a)`` and the
     minimum image is symmetric), so a pair found from ``q`` is found from ``p``."""
@@ -205,7 +210,7 @@ def _scan(p, lv_first, lv_last, own_level, after, moved, pos, radius, frozen, rm
                         dz = min_image(zp - pos[q, 2], lz, pz)
                         rc = rp + radius[q] + skin
                         if dx * dx + dy * dy + dz * dz < rc * rc:
-                            if write:
+                            if write and count < cap:
                                 out[start + count] = q
                             count += 1
     return count
@@ -213,10 +218,11 @@ def _scan(p, lv_first, lv_last, own_level, after, moved, pos, radius, frozen, rm
 
 @njit(cache=True, inline="always")
 def _search(i, nlev, level, pos, radius, frozen, rmax, skin, box_len, periodic,
-            g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start):
-    """The row of ``i``: its neighbours in its own level after it and in every larger level."""
+            g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start, cap=_ALL):
+    """The row of ``i``: its neighbours in its own level after it and in every larger level
+    (the first ``cap`` written)."""
     return _scan(i, level[i], nlev - 1, level[i], True, _NONE, pos, radius, frozen, rmax, skin, box_len,
-                 periodic, g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start)
+                 periodic, g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start, cap)
 
 
 @njit(cache=True, inline="always")
@@ -225,7 +231,7 @@ def _search_owners(j, moved, level, pos, radius, frozen, rmax, skin, box_len, pe
     """The unmoved particles whose row owns a pair with ``j``: in smaller levels, or in its own
     level before it."""
     return _scan(j, 0, level[j], level[j], False, moved, pos, radius, frozen, rmax, skin, box_len,
-                 periodic, g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start)
+                 periodic, g_lo, g_cell, g_n, g_off, cell_start, cell_items, out, start, _ALL)
 
 
 @njit(cache=True)
@@ -314,17 +320,28 @@ def _build_neighbour_list_py(pos, radius, frozen, level, rmax, skin, box_lo, box
     nlev = rmax.shape[0]
     g_lo, g_cell, g_n, g_off, cell_start, cell_items = build_grids(
         pos, level, rmax, skin, box_lo, box_len, periodic)
-    empty = np.zeros(0, np.int32)
+    # one search per row into a buffer of ``cap`` entries per row (from the old list's mean row
+    # length); only a row longer than that is searched a second time, straight into the list
+    old_rows = old_offsets.shape[0] - 1
+    mean_row = old_offsets[old_rows] / old_rows if old_rows > 0 else 4.0
+    cap = min(int(2.0 * mean_row) + 4, 64)
+    buf = np.empty(n * cap, np.int32)
     count = np.zeros(n, np.int64)
     for i in prange(n):
         count[i] = _search(i, nlev, level, pos, radius, frozen, rmax, skin, box_len, periodic,
-                           g_lo, g_cell, g_n, g_off, cell_start, cell_items, empty, 0)
+                           g_lo, g_cell, g_n, g_off, cell_start, cell_items, buf, i * cap, cap)
     offsets = _offsets_of(count)
     nbr = np.empty(offsets[n], np.int32)
     for i in prange(n):
-        if count[i] > 0:
+        c = count[i]
+        if c > cap:
             _search(i, nlev, level, pos, radius, frozen, rmax, skin, box_len, periodic,
                     g_lo, g_cell, g_n, g_off, cell_start, cell_items, nbr, offsets[i])
+        else:
+            o = offsets[i]
+            b = i * cap
+            for k in range(c):
+                nbr[o + k] = buf[b + k]
     # transposed index: for each j, the entries (i, j) in ascending entry order
     t_offsets, t_entries, t_rows = _transpose(offsets, nbr)
     # carry the tangential history over by stable ids
