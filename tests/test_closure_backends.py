@@ -354,6 +354,35 @@ def test_surface_acceptance_exponent_from_the_model_files(tmp_path):
 
 
 @pytest.mark.parametrize("chunk_rows", [32768, 7])
+def test_no_entry_edges_close_the_surface_above_the_data_in_both_evaluation_paths(chunk_rows):
+    """A closure with ``entry_edge``/``no_entry_edge`` keeps its own values at and below the entry
+    edge, passes nothing through the surface (zeta*_a = inf) at and above the no-entry edge,
+    zeta*_a / g between; the subsurface and beta_sat are untouched; the two keys come together."""
+    p = copy.deepcopy(CuiClosure().parameters)
+    for key in ("entry_edge", "no_entry_edge"):
+        p.pop(key, None)
+    plain = CuiClosure(copy.deepcopy(p))
+    assert plain.no_entry_edge == 0.0
+    clo = CuiClosure(dict(p, entry_edge=0.35, no_entry_edge=0.4))
+    clo.chunk_rows = chunk_rows
+    s = np.array([0.2, 0.3, 0.35, 0.36, 0.375, 0.39, 0.4, 0.45] * 3)
+    x = dict(size_ratio=s, gravel_porosity=0.41, fine_porosity=0.4, out_of_range="clip")
+    got, own = clo.evaluate(**x), plain.evaluate(**x)
+    g = physics.surface_passage_weight(s, 0.35, 0.4)
+    inside = (g > 0) & (g < 1)
+    assert inside.sum() == 9
+    np.testing.assert_allclose(got["zeta_surface"][g > 0], own["zeta_surface"][g > 0] / g[g > 0], rtol=1e-14)
+    np.testing.assert_array_equal(got["zeta_surface"][s <= 0.35], own["zeta_surface"][s <= 0.35])
+    assert np.all(np.isinf(got["zeta_surface"][s >= 0.4]))
+    for k in ("zeta_subsurface", "beta_sat_surface", "beta_sat_subsurface"):
+        np.testing.assert_array_equal(got[k], own[k])
+    with pytest.raises(ValueError, match="come together"):
+        CuiClosure(dict(p, entry_edge=0.35))
+    with pytest.raises(ValueError, match="entry_edge 0.4 and no_entry_edge 0.35"):
+        CuiClosure(dict(p, entry_edge=0.4, no_entry_edge=0.35))
+
+
+@pytest.mark.parametrize("chunk_rows", [32768, 7])
 def test_free_sifting_edge_blends_below_the_data_in_both_evaluation_paths(chunk_rows):
     """A closure with ``free_sifting_edge`` returns its own values at and above the edge, free
     sifting (zeta* = 0, beta_sat = Eq. 3 at f_n = 1) at and below d85/D15 = 0.1, the blend of

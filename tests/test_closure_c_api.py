@@ -102,10 +102,12 @@ def test_program_matches_the_python_closure_to_float32_precision(language, progr
     echoed, out = _rows(proc.stdout)
     np.testing.assert_array_equal(echoed, nodes)   # the program read exactly these float32 inputs
     # the ONNX graph itself: the blend toward free sifting below the metadata's
-    # bedsorting.free_sifting_edge (docs/design.md section 2) is the caller's, as the two-layer
+    # bedsorting.free_sifting_edge and the surface's passage scaled to none toward its
+    # bedsorting.no_entry_edge (docs/design.md section 2) are the caller's, as the two-layer
     # split with kappa is (examples/c_api/bedsorting_closure.h)
     graph = copy.copy(closure)
     graph.free_sifting_edge = 0.0
+    graph.no_entry_edge = 0.0
     ref = graph.evaluate(**{name: nodes[:, i].astype(np.float64) for i, name in enumerate(INPUT_NAMES)})
     for j, name in enumerate(OUTPUT_NAMES):
         expected, got = ref[name], out[:, j].astype(np.float64)

@@ -313,6 +313,24 @@ def test_throat_ratio_and_free_sifting_weight_by_hand():
     np.testing.assert_array_equal(physics.free_sifting_weight(np.array([0.09, 0.1, 0.11]), 0.08), [0.0, 0.0, 1.0])
 
 
+def test_surface_passage_weight_and_no_entry_by_hand():
+    """g = ln(e2 / t) / ln(e2 / e1) clipped to [0, 1]: 1 at and below the entry edge e1, 0 at and
+    above the no-entry edge e2; zeta*_a -> zeta*_a / g, inf at g = 0 (docs/design.md section 2)."""
+    e1, e2 = 0.35, 0.4
+    t = np.array([0.2, 0.35, np.sqrt(e1 * e2), 0.375, 0.4, 0.5])
+    g = physics.surface_passage_weight(t, e1, e2)
+    np.testing.assert_allclose(g, [1.0, 1.0, 0.5, np.log(0.4 / 0.375) / np.log(0.4 / 0.35), 0.0, 0.0], atol=1e-12)
+    assert np.all(physics.surface_passage_weight(t, 0.0, 0.0) == 1.0)          # off
+    np.testing.assert_array_equal(physics.surface_passage_weight(t, e2, e2), [1, 1, 1, 1, 0, 0])
+    out = {"zeta_surface": np.array([0.4, 0.4, 0.4, np.inf]), "zeta_subsurface": np.array([0.3, 0.3, 0.3, 0.3]),
+           "beta_sat_surface": np.full(4, 0.2), "beta_sat_subsurface": np.full(4, 0.1)}
+    physics.toward_no_entry(out, np.array([1.0, 0.5, 0.0, 0.5]))
+    np.testing.assert_array_equal(out["zeta_surface"], [0.4, 0.8, np.inf, np.inf])
+    np.testing.assert_array_equal(out["zeta_subsurface"], [0.3] * 4)             # the subsurface keeps its own
+    # what a surface of n_a = 2 passes: exp(-zeta* n_a), halved in the exponent's scale at g = 0.5
+    assert np.exp(-out["zeta_surface"][1] * 2) == pytest.approx(np.exp(-0.4 * 2) ** 2, rel=1e-15)
+
+
 def test_toward_free_sifting_blends_to_no_trapping_and_full_saturation():
     """w = 0: zeta* = 0 and beta_sat = Eq. 3 at f_n = 1; w = 1: unchanged; between: linear."""
     out = {"zeta_surface": np.array([2.0, 2.0, 2.0]), "zeta_subsurface": np.array([0.4, 0.4, 0.4]),

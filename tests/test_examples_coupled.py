@@ -26,11 +26,11 @@ def mechanics_parameters():
     whatever the shipped fit says (its regimes are tests/test_component_regimes.py's): at
     d/D = 0.2 a surface that saturates below the subsurface (degradation brings it subsurface
     material richer in fines than it can hold), the hard cap (no acceptance exponent: a surface
-    reaches beta_sat exactly), no free-sifting blend."""
+    reaches beta_sat exactly), no free-sifting blend, no no-entry gate."""
     from bedsorting.closure import CuiClosure
 
     p = copy.deepcopy(CuiClosure().parameters)
-    for key in ("surface_acceptance_exponent", "free_sifting_edge"):
+    for key in ("surface_acceptance_exponent", "free_sifting_edge", "entry_edge", "no_entry_edge"):
         p.pop(key, None)
     p["layers"]["surface"]["bridging_midpoint"] = 0.15
     return p

@@ -19,6 +19,7 @@ from bedsorting.surrogate.datasets import TabularDataset
 from bedsorting.surrogate.fits import load_closure_net
 from bedsorting.surrogate.pipeline import run_pipeline, stage_install
 from bedsorting.surrogate.preset import load_preset
+from bedsorting.surrogate.pulse_training import entry_edges
 
 
 @pytest.fixture(scope="module")
@@ -69,8 +70,18 @@ def test_exported_closure_carries_its_provenance(tiny):
     # the surface acceptance exponent travels with the model
     assert clo.surface_acceptance_exponent == pytest.approx(card["training"]["surface_acceptance_exponent"])
     mid = {n: 0.5 * sum(clo.valid_ranges[n]) for n in ds.input_names}
+    mid.update(size_ratio=ds.column("size_ratio")[train].min(), gravel_gsd_sigma=1.0, fine_gsd_sigma=1.0)
     res = clo.evaluate(**dict(mid, beta_surface=0.0, beta_subsurface=0.0))
     assert 0 < res["beta_sat_surface"] < 1 and np.isfinite(res["zeta_surface"])
+    # the no-entry gate comes from the training runs and travels with the model (docs/design.md
+    # section 2): at and above no_entry_edge the surface passes nothing
+    edges = entry_edges(ds)
+    assert (clo.entry_edge, clo.no_entry_edge) == pytest.approx(edges)
+    cui = CuiClosure(out / "models" / "cui_parameters.json")
+    assert (cui.entry_edge, cui.no_entry_edge) == pytest.approx(edges)
+    if edges[1] > 0:
+        shut = clo.evaluate(**dict(mid, size_ratio=edges[1], beta_surface=0.0, beta_subsurface=0.0))
+        assert np.isinf(shut["zeta_surface"]) and np.isfinite(shut["zeta_subsurface"])
 
 
 def test_rerun_skips_every_stage(tiny):

@@ -15,7 +15,8 @@ from bedsorting.experiments.config import load_config
 from bedsorting.surrogate import torch_physics
 from bedsorting.surrogate.cui_net import CuiNet
 from bedsorting.surrogate.pulse_data import PulseDataSettings, build_pulse_dataset, pulse_rows
-from bedsorting.surrogate.pulse_training import PulseFitSettings, fit_pulse_closure, pulse_metrics
+from bedsorting.surrogate.pulse_training import (PulseFitSettings, _batch, entry_edges, fit_pulse_closure,
+                                                 predict_split, pulse_metrics, validation_runs)
 from bedsorting.surrogate.training import TrainingSettings
 
 D, AREA, P_G, P_F = 0.01, 0.0016, 0.4, 0.4
@@ -139,3 +140,41 @@ def test_replay_of_a_run_the_component_made_is_exact(tmp_path):
     assert result.pulse_errors().max() < 1e-9
     assert np.allclose(result.dem_beta, result.model_beta, rtol=1e-9, atol=1e-12)
     assert result.summary()["final_split_error"] < 1e-9
+
+
+def test_entry_edges_come_from_the_training_runs_and_close_the_surface_in_the_loss(tmp_path):
+    """entry_edge = the largest throat ratio of a training run that put fines below the surface,
+    no_entry_edge = the smallest above it (held-out runs do not count); with them the two-layer
+    split of the loss passes nothing into the subsurface at and above the no-entry edge and
+    changes nothing at and below the entry edge (docs/design.md section 2)."""
+    v = 1e-7
+    entering, sealed = [(0.8 * v, 0.2 * v, 0.0)] * 3, [(v, 0.0, 0.0)] * 3
+    runs = {0.3: sealed, 0.325: entering, 0.35: entering, 0.4: sealed, 0.45: sealed, 0.375: entering}
+    folders = [write_run(tmp_path / f"r{r:.3f}", r, ch) for r, ch in runs.items()]
+    ds = build_pulse_dataset(folders, PulseDataSettings(fine_porosity=P_F), test_runs=["r0.375"])
+    assert entry_edges(ds) == pytest.approx((0.35, 0.4), rel=1e-12)
+    ds_none = build_pulse_dataset(folders[:3], PulseDataSettings(fine_porosity=P_F))
+    assert entry_edges(ds_none) == (0.0, 0.0)                 # no training run above the last entry
+    law = CuiNet(reference_size_ratio=0.2)
+    batch = _batch(ds, np.arange(ds.n_rows))
+    with torch.no_grad():
+        open_split = predict_split(law, batch)[0].numpy()
+        law.entry_edges = entry_edges(ds)
+        gated = predict_split(law, batch)[0].numpy()
+    r = ds.column("size_ratio")
+    assert (open_split[r >= 0.4, 1] > 0.05).sum() >= 3          # the plain form leaks into the subsurface
+    assert np.all(gated[r >= 0.4, 1] == 0.0)
+    np.testing.assert_array_equal(gated[r <= 0.35], open_split[r <= 0.35])
+    between = np.isclose(r, 0.375)
+    assert np.all(gated[between, 1] <= open_split[between, 1]) and np.any(gated[between, 1] < open_split[between, 1])
+    np.testing.assert_allclose(gated.sum(axis=1), 1.0, rtol=1e-6)              # float32: the pulse is conserved
+
+
+def test_validation_every_zero_fits_every_training_run_and_one_is_refused(tmp_path):
+    v = 1e-7
+    folders = [write_run(tmp_path / f"r{r:.3f}", r, [(0.8 * v, 0.2 * v, 0.0)] * 2) for r in (0.2, 0.25, 0.3, 0.35)]
+    ds = build_pulse_dataset(folders, PulseDataSettings(fine_porosity=P_F), test_runs=["r0.350"])
+    assert not validation_runs(ds, 0).any()
+    assert set(ds.groups[validation_runs(ds, 2)]) == {"r0.250"}          # every second training run by name
+    with pytest.raises(ValueError, match="validation_every 1 is invalid"):
+        validation_runs(ds, 1)

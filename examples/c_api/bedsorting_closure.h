@@ -14,12 +14,15 @@
  *   real(c_float) :: inputs(n, 7), outputs(n, 4)
  * zeta_surface and zeta_subsurface are +inf where the layer is saturated (it traps nothing more).
  *
- * The outputs are the ONNX graph's.  Two rules of the Python closure are the caller's, from the
+ * The outputs are the ONNX graph's.  Three rules of the Python closure are the caller's, from the
  * metadata (bsc_metadata): "bedsorting.surface_acceptance_exponent" (kappa of the two-layer
- * split) and "bedsorting.free_sifting_edge": below that throat ratio t = d85/D15 =
- * size_ratio (sigma_f sigma_g)^1.0364, blend toward free sifting with w = ln(t / 0.1) /
- * ln(edge / 0.1) clipped to [0, 1]: zeta -> w zeta (0 where w = 0), beta_sat -> w beta_sat +
- * (1 - w) (1 - p_f) p_g / (1 - p_f p_g)  (docs/design.md section 2).
+ * split); "bedsorting.entry_edge" with "bedsorting.no_entry_edge" (e1 < e2): above e1 scale the
+ * surface's passage with g = ln(e2 / t) / ln(e2 / e1) clipped to [0, 1], zeta_surface ->
+ * zeta_surface / g (+inf where g = 0: no fine passes the surface), t the throat ratio d85/D15 =
+ * size_ratio (sigma_f sigma_g)^1.0364; and "bedsorting.free_sifting_edge": below that throat
+ * ratio blend toward free sifting with w = ln(t / 0.1) / ln(edge / 0.1) clipped to [0, 1]:
+ * zeta -> w zeta (0 where w = 0), beta_sat -> w beta_sat + (1 - w) (1 - p_f) p_g / (1 - p_f p_g)
+ * (docs/design.md section 2).
  *
  * Every call but bsc_close returns 0 on success; otherwise bsc_message(closure) says why.
  * A handle serves one thread at a time (its message buffer is shared).

@@ -116,6 +116,21 @@ def check_free_sifting_edge(value, where: str) -> float:
     return edge
 
 
+def check_entry_edges(entry, no_entry, where: str) -> tuple[float, float]:
+    """``entry_edge`` and ``no_entry_edge`` of a closure file: throat ratios with
+    ``0 < entry_edge < no_entry_edge <= 1``."""
+    edges = []
+    for name, value in (("entry_edge", entry), ("no_entry_edge", no_entry)):
+        try:
+            edges.append(float(value))
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}: {name} {value!r} is not a number; valid: (0, 1]") from None
+    if not 0.0 < edges[0] < edges[1] <= 1.0:
+        raise ValueError(f"{where}: entry_edge {edges[0]!r} and no_entry_edge {edges[1]!r} are invalid; valid: "
+                         f"0 < entry_edge < no_entry_edge <= 1 (throat ratios d85/D15)")
+    return edges[0], edges[1]
+
+
 def check_inputs(inputs: Mapping[str, object], valid_ranges: Mapping[str, tuple[float, float]],
                  out_of_range: str = "raise") -> dict[str, np.ndarray]:
     """Validate closure inputs (and check that they broadcast together).
@@ -310,6 +325,12 @@ class BaseClosure:
     #: free sifting, reached at :data:`~bedsorting.closure.physics.FREE_SIFTING_THROAT_RATIO`
     #: (:meth:`_toward_free_sifting`); 0: off (the closure's own values everywhere)
     free_sifting_edge: float = 0.0
+    #: the largest throat ratio at which the closure's data put fines below the surface, and the
+    #: smallest above it where none entered: between them the surface's passage falls to 0
+    #: (:meth:`_toward_free_sifting`, :func:`~bedsorting.closure.physics.toward_no_entry`);
+    #: no_entry_edge 0: off
+    entry_edge: float = 0.0
+    no_entry_edge: float = 0.0
     chunk_rows: int = 32768
     threads: int | None = None          # None: os.cpu_count()
     _threaded_chunks = True
@@ -398,28 +419,41 @@ class BaseClosure:
 
     def _read_constants(self, lookup, where: str) -> None:
         """The closure constants its file may carry (``lookup(key)``: the value or None):
-        ``surface_acceptance_exponent`` and ``free_sifting_edge``, checked; absent keys keep the
-        class defaults (the hard cap; no blend)."""
+        ``surface_acceptance_exponent``, ``free_sifting_edge``, ``entry_edge`` with
+        ``no_entry_edge``, checked; absent keys keep the class defaults (the hard cap; no blend;
+        no gate)."""
         kappa = lookup("surface_acceptance_exponent")
         if kappa is not None:
             self.surface_acceptance_exponent = check_acceptance_exponent(kappa, where)
         edge = lookup("free_sifting_edge")
         if edge is not None:
             self.free_sifting_edge = check_free_sifting_edge(edge, where)
+        entry, no_entry = lookup("entry_edge"), lookup("no_entry_edge")
+        if (entry is None) != (no_entry is None):
+            raise ValueError(f"{where}: entry_edge and no_entry_edge come together; only one is given")
+        if entry is not None:
+            self.entry_edge, self.no_entry_edge = check_entry_edges(entry, no_entry, where)
 
     def _toward_free_sifting(self, res: dict[str, np.ndarray], inputs: dict[str, np.ndarray]) -> dict:
-        """Below :attr:`free_sifting_edge` (the smallest throat ratio of the closure's data) blend
+        """Above :attr:`entry_edge` scale the surface's passage toward none at :attr:`no_entry_edge`
+        (:func:`~bedsorting.closure.physics.toward_no_entry`); below :attr:`free_sifting_edge`
+        (the smallest throat ratio of the closure's data) blend
         ``res`` (1-D or 0-d flat arrays, written in place) toward free sifting
         (:func:`~bedsorting.closure.physics.free_sifting_weight`, ``toward_free_sifting``):
         the closure's edge values at its data's edge, free sifting at d85/D15 = 0.1, where the
         paper found the size ratio's effect no longer significant (docs/design.md section 2)."""
-        if not self.free_sifting_edge > 0.0:
+        if not (self.free_sifting_edge > 0.0 or self.no_entry_edge > 0.0):
             return res
         t = physics.throat_ratio(inputs["size_ratio"], inputs["fine_gsd_sigma"], inputs["gravel_gsd_sigma"])
-        w = physics.free_sifting_weight(t, self.free_sifting_edge)
-        if np.all(w == 1.0):
-            return res
-        return physics.toward_free_sifting(res, w, inputs["gravel_porosity"], inputs["fine_porosity"])
+        if self.no_entry_edge > 0.0:
+            g = physics.surface_passage_weight(t, self.entry_edge, self.no_entry_edge)
+            if not np.all(g == 1.0):
+                physics.toward_no_entry(res, g)
+        if self.free_sifting_edge > 0.0:
+            w = physics.free_sifting_weight(t, self.free_sifting_edge)
+            if not np.all(w == 1.0):
+                physics.toward_free_sifting(res, w, inputs["gravel_porosity"], inputs["fine_porosity"])
+        return res
 
     def _evaluate(self, inputs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:  # pragma: no cover
         raise NotImplementedError

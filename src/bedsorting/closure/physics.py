@@ -42,6 +42,8 @@ __all__ = [
     "throat_ratio",
     "free_sifting_weight",
     "toward_free_sifting",
+    "surface_passage_weight",
+    "toward_no_entry",
     "two_layer_split",
     "LayerRearrangement",
     "rearrange_layers",
@@ -275,6 +277,36 @@ def toward_free_sifting(outputs, weight, gravel_porosity, fine_porosity):
     for name in ("beta_sat_surface", "beta_sat_subsurface"):
         b = outputs[name]
         b[...] = w * b + (1.0 - w) * full
+    return outputs
+
+
+def surface_passage_weight(throat, entry_edge, no_entry_edge):
+    """Weight ``g`` of the share of fines a surface layer lets through, by throat ratio
+    (docs/design.md section 2, "No entry above the data's entry edge"): 1 at and below
+    ``entry_edge`` (the largest throat ratio d85/D15 at which a closure's DEM data put fines
+    below the surface), 0 at and above ``no_entry_edge`` (the smallest above it, where none
+    entered), linear in ``ln t`` between; ``no_entry_edge <= 0`` (off) gives 1 everywhere."""
+    t = np.asarray(throat, dtype=np.float64)
+    if not no_entry_edge > 0.0:
+        return np.ones_like(t)[()]
+    if not entry_edge < no_entry_edge:
+        return np.where(t < no_entry_edge, 1.0, 0.0)[()]
+    with np.errstate(divide="ignore"):
+        g = (np.log(no_entry_edge) - np.log(t)) / (np.log(no_entry_edge) - np.log(entry_edge))
+    g = np.where(t <= entry_edge, 1.0, np.where(t >= no_entry_edge, 0.0, g))     # exact at the edges
+    return np.clip(g, 0.0, 1.0)[()]
+
+
+def toward_no_entry(outputs, weight):
+    """Scale the surface layer's passage by ``g`` (:func:`surface_passage_weight`), in place:
+    ``zeta*_surface -> zeta*_surface / g`` (``inf`` where ``g = 0``), so that the share passed
+    through a surface of ``n_a`` grain diameters, ``exp(-zeta* n_a / g)``, falls to 0 at the
+    no-entry edge whatever ``n_a``; ``g = 1`` changes nothing.  ``outputs``: the four closure
+    outputs (arrays of one shape); returns it."""
+    g = np.asarray(weight, dtype=np.float64)
+    z = outputs["zeta_surface"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z[...] = np.where(g > 0.0, z / np.where(g > 0.0, g, 1.0), np.inf)
     return outputs
 
 

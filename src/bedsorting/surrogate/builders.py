@@ -226,8 +226,11 @@ PULSE_FIT_KEYS = (
     _k("closure_fit", "beta_sat_scale", float, 0.02, "Scale of the beta_sat residuals.", lo=0.0, lo_open=True),
     _k("closure_fit", "x_cap", float, 0.995, "x = beta / beta_sat is capped here in ln zeta (finite loss).",
        lo=0.0, hi=1.0, lo_open=True, hi_open=True),
-    _k("closure_fit", "validation_every", int, 5, "Every n-th training run (by name) is the early-stopping split.",
-       lo=2),
+    _k("closure_fit", "validation_every", int, 5, "Every n-th training run (by name) is the early-stopping split; "
+       "0: none (every training run is fitted for closure_training.max_steps; 1 is refused).", lo=0),
+    _k("closure_fit", "no_entry_gate", bool, True, "Scale the surface's passage to none between the largest throat "
+       "ratio at which a training run put fines below the surface and the smallest above it (entry_edge, "
+       "no_entry_edge; docs/design.md section 2)."),
 )
 
 
@@ -264,6 +267,13 @@ def free_sifting_edge(dataset) -> float:
     return float(t.min())
 
 
+def _entry_edges_info(model) -> dict:
+    """``entry_edge`` and ``no_entry_edge`` of a pulse fit (:func:`~.pulse_training.entry_edges`),
+    for its metadata; nothing when the gate is off."""
+    entry, no_entry = getattr(model, "entry_edges", (0.0, 0.0))
+    return {"entry_edge": float(entry), "no_entry_edge": float(no_entry)} if no_entry > 0.0 else {}
+
+
 def fit_on_pulses(dataset, fit: Mapping[str, Any], training):
     """The pulse fit (:func:`~.pulse_training.fit_pulse_closure`): ``(ClosureNet, TrainingResult, info)``."""
     from bedsorting.surrogate.pulse_training import fit_pulse_closure, validation_runs
@@ -276,6 +286,7 @@ def fit_on_pulses(dataset, fit: Mapping[str, Any], training):
             "feature_bounds": [model.feature_lo.tolist(), model.feature_hi.tolist()],
             "surface_acceptance_exponent": float(model.acceptance_exponent.detach()),
             "free_sifting_edge": free_sifting_edge(dataset),
+            **_entry_edges_info(model),
             "training_rows": int((~dataset.is_test & ~val).sum()), "validation_rows": int(val.sum()),
             "validation_runs": sorted({str(g) for g in dataset.groups[val]})}
     return model, result, info
@@ -332,6 +343,7 @@ def fit_cui_on_pulses(dataset, preset, valid_ranges, data_sha256: str, dem_confi
                                                               "dem_config_hash": dem_config_hash,
                                                               "best_step": result.best_step})
     params["free_sifting_edge"] = free_sifting_edge(dataset)
+    params.update(_entry_edges_info(model))
     return params, {"wall_time_s": time.perf_counter() - t0, "best_validation_loss": result.best_validation_loss,
                     "steps": result.steps}
 

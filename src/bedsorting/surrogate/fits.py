@@ -100,6 +100,8 @@ def load_closure_net(path):
             net = ClosureNet(tuple(meta["hidden"]), info["feature_mean"], info["feature_std"], info["zeta_scale"],
                              features=tuple(info["features"]))
         net.load_state_dict(state)
+        if info.get("no_entry_edge"):
+            net.entry_edges = (float(info["entry_edge"]), float(info["no_entry_edge"]))
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise ValueError(f"{path}: not the weights of a closure net ({type(exc).__name__}: {exc})") from None
     return net.eval()

@@ -16,6 +16,11 @@ each a mean over runs (every run weighs the same, whatever its number of pulses)
 * ``beta_sat``: Huber of ``(beta_sat_pred - beta_sat_dem) / beta_sat_scale`` on the saturated
   end states (a lower bound is one-sided), weight ``beta_sat_weight``.
 
+Above the training runs' entry edge the surface's passage is scaled down to none at their
+no-entry edge (:func:`entry_edges`, ``no_entry_gate``; docs/design.md section 2), in training as
+at runtime, so that what the percolating runs teach the coefficient functions cannot leak fines
+into the subsurface where no DEM run put any.
+
 Metrics (:func:`pulse_metrics`): R^2 and RMSE of ``log10 zeta*`` per layer on measured values,
 RMSE of ``beta_sat`` on saturated end states, the mean and largest split error.
 """
@@ -30,10 +35,10 @@ from bedsorting.closure.contract import INPUT_NAMES
 from bedsorting.surrogate import torch_physics
 from bedsorting.surrogate.datasets import TabularDataset
 from bedsorting.surrogate.metrics import regression_metrics
-from bedsorting.surrogate.networks import ClosureNet, closure_features_numpy, standardisation
+from bedsorting.surrogate.networks import Z85, ClosureNet, closure_features_numpy, standardisation
 from bedsorting.surrogate.training import TrainingSettings, deterministic, train
 
-__all__ = ["PulseFitSettings", "fit_pulse_closure", "fit_pulse_cui", "default_pulse_training", "make_loss", "predict_split", "pulse_metrics", "validation_runs"]
+__all__ = ["PulseFitSettings", "fit_pulse_closure", "fit_pulse_cui", "default_pulse_training", "make_loss", "predict_split", "pulse_metrics", "validation_runs", "entry_edges"]
 
 PULSE_FEATURES = ("throat_ratio", "gravel_gsd_sigma", "fine_gsd_sigma")
 
@@ -50,6 +55,7 @@ class PulseFitSettings:
     beta_sat_scale: float = 0.02
     x_cap: float = 0.995
     validation_every: int = 5
+    no_entry_gate: bool = True
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -77,6 +83,11 @@ def _closure(model, batch: dict, x_cap: float):
     beta_sat = torch_physics.saturation_fine_fraction(p_g, p_f, f_n)
     beta = torch.stack([batch["beta_surface"], batch["beta_subsurface"]], dim=-1)
     log_zeta = torch_physics.log_trapping_coefficient(beta, beta_sat, zeta0, phi, x_cap=x_cap)
+    entry, no_entry = getattr(model, "entry_edges", (0.0, 0.0))
+    if no_entry > 0.0:   # the surface's passage falls to none at the no-entry edge: zeta*_a -> zeta*_a / g
+        throat = batch["size_ratio"] * (batch["fine_gsd_sigma"] * batch["gravel_gsd_sigma"]) ** Z85
+        g = torch_physics.surface_passage_weight(throat, entry, no_entry)
+        log_zeta = torch.stack([log_zeta[..., 0] - torch.log(torch.clamp(g, min=1e-6)), log_zeta[..., 1]], dim=-1)
     return beta, beta_sat, log_zeta
 
 
@@ -137,9 +148,33 @@ def make_loss(settings: PulseFitSettings):
     return loss_fn
 
 
+def entry_edges(dataset: TabularDataset) -> tuple[float, float]:
+    """``(entry_edge, no_entry_edge)`` of the training runs (docs/design.md section 2): the
+    largest throat ratio d85/D15 of a run in which any pulse put fines below the surface, and the
+    smallest throat ratio of the runs above it (none of which did); ``(0, 0)`` (off) when no
+    training run lies above the last that took fines in, or none took any."""
+    train = ~dataset.is_test
+    throat = (_column(dataset, "size_ratio") * (_column(dataset, "fine_gsd_sigma")
+                                                * _column(dataset, "gravel_gsd_sigma")) ** Z85)[train]
+    below = _column(dataset, "split_subsurface")[train] > 0.0
+    groups = dataset.groups[train]
+    entered = {g for g in set(groups) if below[groups == g].any()}
+    t_in = [float(throat[groups == g].max()) for g in entered]
+    if not t_in:
+        return 0.0, 0.0
+    above = throat[(throat > max(t_in)) & ~np.isin(groups, list(entered))]
+    return (max(t_in), float(above.min())) if above.size else (0.0, 0.0)
+
+
 def validation_runs(dataset: TabularDataset, every: int) -> np.ndarray:
-    """Rows of every ``every``-th training run (sorted by name): the early-stopping split."""
+    """Rows of every ``every``-th training run (sorted by name): the early-stopping split;
+    ``every = 0``: none (the fit then watches its own loss)."""
+    if every == 1 or every < 0:
+        raise ValueError(f"closure_fit.validation_every {every} is invalid: 1 leaves no run to fit; "
+                         f"valid: 0 (no early-stopping split) or >= 2")
     runs = sorted(set(dataset.groups[~dataset.is_test]))
+    if every == 0:
+        return np.zeros(dataset.n_rows, dtype=bool)
     chosen = set(runs[every - 1::every]) if len(runs) >= every else set()
     return np.isin(dataset.groups, list(chosen)) & ~dataset.is_test
 
@@ -173,6 +208,7 @@ def fit_pulse_closure(dataset: TabularDataset, settings: PulseFitSettings | None
         model = ClosureNet(hidden=settings.hidden, feature_mean=mean, feature_std=std, zeta_scale=0.1,
                            features=settings.features)
     model.set_feature_bounds(feats.min(axis=0), feats.max(axis=0))
+    model.entry_edges = entry_edges(dataset) if settings.no_entry_gate else (0.0, 0.0)
     result = train(model, make_loss(settings), _batch(dataset, fit_rows), _batch(dataset, val_rows), training)
     return model, result
 
@@ -190,6 +226,7 @@ def fit_pulse_cui(dataset: TabularDataset, settings: PulseFitSettings | None = N
                                   for n in ("size_ratio", "gravel_gsd_sigma", "fine_gsd_sigma")))
     with deterministic(training.seed, training.threads):
         model = CuiNet(reference_size_ratio=0.2, bounds=bounds)
+    model.entry_edges = entry_edges(dataset) if settings.no_entry_gate else (0.0, 0.0)
     result = train(model, make_loss(settings), _batch(dataset, fit_rows), _batch(dataset, val_rows),
                    TrainingSettings(**{**training.to_dict(), "weight_decay": 0.0}))
     return model, result

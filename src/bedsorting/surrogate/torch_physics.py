@@ -18,6 +18,8 @@ finite loss with a gradient instead of ``inf``.
 """
 from __future__ import annotations
 
+import math
+
 import torch
 
 
@@ -68,6 +70,19 @@ def log_trapping_coefficient(fine_fraction: torch.Tensor, saturation_fraction: t
     """
     x = torch.clamp(fine_fraction / torch.clamp(saturation_fraction, min=1e-12), max=x_cap)
     return torch.log(torch.clamp(zeta0, min=1e-30)) + phi * x / (1.0 - x)
+
+
+def surface_passage_weight(throat: torch.Tensor, entry_edge: float, no_entry_edge: float) -> torch.Tensor:
+    """``g`` of :func:`bedsorting.closure.physics.surface_passage_weight`: 1 at and below
+    ``entry_edge``, 0 at and above ``no_entry_edge``, linear in ``ln t`` between; all ones when
+    ``no_entry_edge <= 0`` (off)."""
+    if not no_entry_edge > 0.0:
+        return torch.ones_like(throat)
+    if not entry_edge < no_entry_edge:
+        return torch.where(throat < no_entry_edge, 1.0, 0.0).to(throat.dtype)
+    g = (math.log(no_entry_edge) - torch.log(throat)) / (math.log(no_entry_edge) - math.log(entry_edge))
+    g = torch.where(throat <= entry_edge, 1.0, torch.where(throat >= no_entry_edge, 0.0, g))   # exact at the edges
+    return torch.clamp(g, 0.0, 1.0)
 
 
 def layer_volume(beta: torch.Tensor, thickness: torch.Tensor, gravel_porosity: torch.Tensor) -> torch.Tensor:
