@@ -154,3 +154,50 @@ def test_workers_must_be_positive(tiny_sweep, capsys):
         main(["dem", "sweep", str(path), "--workers", "0"])
     err = capsys.readouterr().err
     assert exit_info.value.code == 2 and "argument --workers" in err and "integer >= 1" in err and "0" in err
+
+
+def test_interrupted_sweep_stops_its_workers_says_so_and_resumes(tmp_path):
+    """Ctrl-C (SIGINT) on ``bedsorting dem sweep``: the LocalCluster's workers, busy in the step
+    loop, are stopped at once (not after the cluster's close times out), the CLI exits 130
+    without a traceback, the stopped run is marked interrupted with its checkpoint in its log,
+    and the same sweep run again resumes it to completion."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "long.toml"
+    path.write_text(SWEEP.replace('"stop.duration" = 0.15', '"stop.duration" = 2.0')
+                    .replace('"output.checkpoint_interval" = 0.15', '"output.checkpoint_interval" = 0.02')
+                    .replace('"fines.size_ratio" = [0.45, 0.35]', '"fines.size_ratio" = [0.45]')
+                    .replace('"fines.region_gap" = [0.0, 0.2]', '"fines.region_gap" = [0.0]')
+                    .replace('name = "tiny"', 'name = "long"'))
+    out = tmp_path / "long"
+    code = "import sys; from bedsorting.cli import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.Popen([sys.executable, "-c", code, "dem", "sweep", str(path), "--out", str(out),
+                             "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline, signalled = time.time() + 300, None
+    while time.time() < deadline and proc.poll() is None and signalled is None:
+        for manifest_path in out.glob("runs/*/manifest.json"):
+            try:
+                manifest = json.loads(manifest_path.read_text())
+            except json.JSONDecodeError:
+                raise AssertionError("manifest.json was half written")
+            ck = manifest.get("checkpoint")
+            if ck is not None and ck["step"] > 0 and manifest["phase"] != "bed":
+                os.kill(proc.pid, signal.SIGINT)
+                signalled = time.time()
+        time.sleep(0.01)
+    assert signalled is not None, "the run ended (or never checkpointed) before it could be interrupted"
+    stdout, stderr = proc.communicate(timeout=120)
+    assert time.time() - signalled < 30
+    assert proc.returncode == 130 and b"Traceback" not in stderr, stderr.decode()[-2000:]
+    assert b"interrupted; 0 run(s) ended, 1 stopped" in stdout
+    folder = next(out.glob("runs/*"))
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["status"] == "interrupted"
+    assert "interrupted (the sweep was interrupted); resumes from its checkpoint at t = " in (
+        folder / "run.log").read_text()
+    rows = Sweep.from_toml(path, out=out).run(workers=1, echo=None)
+    assert rows[0]["status"] == "completed"
+    assert json.loads((folder / "manifest.json").read_text())["resumes"] == 1

@@ -172,7 +172,10 @@ def _sweep(args) -> int:
     from bedsorting.experiments import Sweep
 
     sweep = Sweep.from_toml(args.sweep, out=args.out)
-    rows = sweep.run(scheduler=args.scheduler, workers=args.workers)
+    try:
+        rows = sweep.run(scheduler=args.scheduler, workers=args.workers, echo=print)
+    except KeyboardInterrupt:
+        return 130          # the sweep has said where its runs stand and how to go on
     failed = [r for r in rows if r["status"] == "failed"]
     return 1 if failed else 0
 

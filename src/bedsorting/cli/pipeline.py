@@ -24,6 +24,7 @@ its type, default, range and meaning, ``--show`` the resolved preset); see
 from __future__ import annotations
 
 import argparse
+import sys
 
 _PACKAGE = "the package's closure data folder"
 
@@ -81,6 +82,11 @@ def _run(args) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    run_pipeline(args.preset, out=args.out, scheduler=args.scheduler, workers=args.workers,
-                 install=_install_target(args), until=args.until)
+    try:
+        run_pipeline(args.preset, out=args.out, scheduler=args.scheduler, workers=args.workers,
+                     install=_install_target(args), until=args.until)
+    except KeyboardInterrupt:
+        print("bedsorting pipeline: interrupted; run the same command again to go on (completed stages and "
+              "DEM runs are kept, stopped runs resume from their checkpoints)", file=sys.stderr)
+        return 130
     return 0

@@ -58,7 +58,8 @@ from bedsorting.experiments.lock import FolderLock, FolderLockedError
 from bedsorting.experiments.layers import layer_contents
 from bedsorting.io.snapshot import FINE, GRAVEL, Snapshot
 
-__all__ = ["RunFolder", "RunResult", "run", "MANIFEST_FORMAT", "FolderLockedError", "update_config_hash"]
+__all__ = ["RunFolder", "RunResult", "run", "MANIFEST_FORMAT", "FolderLockedError", "update_config_hash",
+           "mark_interrupted"]
 
 MANIFEST_FORMAT = 1
 KEEP_CHECKPOINTS = 2
@@ -438,6 +439,36 @@ def _run_locked(cfg: RunConfig, folder: RunFolder, lock: FolderLock, progress, e
         log.flush()
         raise
     return RunResult(folder, manifest)
+
+
+def mark_interrupted(path, why: str, wait: float = 5.0) -> bool:
+    """Mark a run folder whose process was stopped from outside (a sweep's killed worker) as
+    ``interrupted``, with a log line naming its checkpoint, as the run itself does on Ctrl-C.
+    Only a run that is ``running`` is marked, once no process holds its lock (waiting up to
+    ``wait`` seconds for a killed holder to be gone); returns whether it was."""
+    folder = RunFolder(path)
+    deadline = _time.monotonic() + wait
+    while True:
+        try:
+            with FolderLock(folder.path):
+                manifest = folder.read_manifest()
+                if manifest is None or manifest.get("status") != "running":
+                    return False
+                manifest["status"] = "interrupted"
+                manifest["error"] = f"KeyboardInterrupt: {why}"
+                folder.write_manifest(manifest)
+                ck = manifest.get("checkpoint")
+                log = _Log(folder.log_path, None)
+                log(f"interrupted ({why}); " + (f"resumes from its checkpoint at t = {ck['time']:.6g} s" if ck
+                                                else "no checkpoint yet: resumes from the start"))
+                log.flush()
+                return True
+        except FolderLockedError:       # its process still works in it (or is not gone yet)
+            if _time.monotonic() > deadline:
+                return False
+            _time.sleep(0.05)
+        except (ValueError, FileNotFoundError):     # no folder yet, or a damaged manifest
+            return False
 
 
 def _new_manifest(cfg: RunConfig, folder: RunFolder) -> dict:

@@ -138,6 +138,19 @@ def _bed_task(cfg: RunConfig, path: str) -> str | None:
         return f"bed {Path(path).name}: {type(exc).__name__}: {exc}"
 
 
+def _kill_workers(cluster) -> None:
+    """SIGKILL the worker processes of a ``LocalCluster`` (those its nannies started)."""
+    import signal
+
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        pid = getattr(getattr(getattr(nanny, "process", None), "process", None), "pid", None)
+        if pid:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+
+
 def _run_task(cfg: RunConfig, folder: str, params: dict, bed_error: str | None = None,
               shared_bed: str | None = None) -> dict:
     from bedsorting.experiments.runner import run
@@ -311,7 +324,7 @@ class Sweep:
 
         from dask.distributed import Client, LocalCluster, as_completed
 
-        from bedsorting.experiments.runner import RunFolder
+        from bedsorting.experiments.runner import RunFolder, mark_interrupted
 
         say = echo or (lambda msg: None)
         if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
@@ -364,6 +377,18 @@ class Sweep:
                         row.update(status="failed", error=f"{type(exc).__name__}: {exc}")
                     rows[r.name] = row
                     say(f"  {r.name}: {row['status']}" + (f" ({row['error']})" if row.get("error") else ""))
+            except KeyboardInterrupt:
+                # a worker busy in a compiled step loop does not answer the cluster's close for a
+                # long while: stop this cluster's worker processes now (a run loses at most what it
+                # did since its last checkpoint) and say where each run stands
+                if cluster is not None:
+                    _kill_workers(cluster)
+                stopped = [r for r in todo if r.name not in rows]
+                for r in stopped:
+                    mark_interrupted(r.folder, "the sweep was interrupted")
+                say(f"sweep {self.name}: interrupted; {len(rows)} run(s) ended, {len(stopped)} stopped "
+                    f"(each resumes from its last checkpoint): run the same command again to go on")
+                raise
             finally:
                 client.close()
                 if cluster is not None:
