@@ -32,7 +32,13 @@ def mechanics_parameters():
     p = copy.deepcopy(CuiClosure().parameters)
     for key in ("surface_acceptance_exponent", "free_sifting_edge", "entry_edge", "no_entry_edge"):
         p.pop(key, None)
-    p["layers"]["surface"]["bridging_midpoint"] = 0.15
+    # coefficient functions of their own (an earlier fit's, surface midpoint moved to 0.15), so
+    # that a refit of the shipped parameters leaves these tests' regime alone
+    p["layers"] = {
+        "surface": {"bridging_midpoint": 0.15, "bridging_width": 0.101, "phi": 1.361, "reference_size_ratio": 0.2,
+                    "zeta0_at_reference": 0.375, "zeta0_log_slope": 5.631},
+        "subsurface": {"bridging_midpoint": 0.280, "bridging_width": 0.0564, "phi": 1.065,
+                       "reference_size_ratio": 0.2, "zeta0_at_reference": 0.361, "zeta0_log_slope": 5.687}}
     return p
 
 
@@ -146,14 +152,14 @@ def test_ten_thousand_coupled_steps_keep_surface_below_saturation(coupled_run):
 
 
 class QuarterSurfaceSaturation:
-    """The packaged Cui closure with beta_sat_surface quartered: a fit whose surface holds far
-    fewer fines than the subsurface, so degradation brings fine-rich subsurface material
-    into the surface."""
+    """The Cui closure of mechanics_parameters() with beta_sat_surface quartered: a fit whose
+    surface holds far fewer fines than the subsurface, so degradation brings fine-rich
+    subsurface material into the surface."""
 
     def __init__(self):
-        from bedsorting.closure import load_closure
+        from bedsorting.closure import CuiClosure
 
-        self.base = load_closure("cui")
+        self.base = CuiClosure(mechanics_parameters())
         self.valid_ranges = self.base.valid_ranges
 
     def evaluate(self, **inputs):

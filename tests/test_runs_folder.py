@@ -105,7 +105,10 @@ def _signal_once_checkpointed(cfg, tmp_path, name, sig):
     config_file = tmp_path / "short.toml"
     config_file.write_text(cfg.to_toml())
     out = tmp_path / name
-    code = "import sys; from bedsorting.cli import main; sys.exit(main(sys.argv[1:]))"
+    # Python's Ctrl-C handler, also where the test runs in a background job (which starts with
+    # SIGINT ignored, and a child keeps that)
+    code = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+            "from bedsorting.cli import main; sys.exit(main(sys.argv[1:]))")
     proc = subprocess.Popen([sys.executable, "-c", code, "dem", "run", str(config_file), "--out", str(out),
                              "--no-progress"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     manifest_path = out / "manifest.json"

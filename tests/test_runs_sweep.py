@@ -173,7 +173,10 @@ def test_interrupted_sweep_stops_its_workers_says_so_and_resumes(tmp_path):
                     .replace('"fines.region_gap" = [0.0, 0.2]', '"fines.region_gap" = [0.0]')
                     .replace('name = "tiny"', 'name = "long"'))
     out = tmp_path / "long"
-    code = "import sys; from bedsorting.cli import main; sys.exit(main(sys.argv[1:]))"
+    # Python's Ctrl-C handler, also where the test runs in a background job (which starts with
+    # SIGINT ignored, and a child keeps that)
+    code = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+            "from bedsorting.cli import main; sys.exit(main(sys.argv[1:]))")
     proc = subprocess.Popen([sys.executable, "-c", code, "dem", "sweep", str(path), "--out", str(out),
                              "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline, signalled = time.time() + 300, None

@@ -300,8 +300,9 @@ PULSE_RANGES = {"size_ratio": (1e-3, 1.0), "gravel_gsd_sigma": (1.0, 4.0), "fine
 #: The rule of :func:`pulse_valid_ranges`, as the model card states it.
 PULSE_RANGES_RULE = (
     "the training data's ranges widened to "
-    + ", ".join(f"{k} [{lo:g}, {hi:g}]" for k, (lo, hi) in PULSE_RANGES.items()) + ", fine fractions [0, 0.99]: outside the data the coefficient functions keep their edge values (no entry "
-    "above the largest throat ratio d85/D15; below the smallest, a blend toward free sifting, reached at "
+    + ", ".join(f"{k} [{lo:g}, {hi:g}]" for k, (lo, hi) in PULSE_RANGES.items()) + ", fine fractions [0, 0.99]: outside the data the coefficient functions keep their edge values (above the "
+    "largest throat ratio d85/D15 at which a training run put fines below the surface the surface's passage "
+    "falls to none at the smallest where none did, entry_edge and no_entry_edge; below the smallest, a blend toward free sifting, reached at "
     "d85/D15 = 0.1; wider sortings through the throat ratio; porosities through Eqs. 3-4)")
 
 

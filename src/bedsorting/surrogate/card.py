@@ -83,6 +83,8 @@ def write_model_card(folder, onnx_path, preset, data: dict, training: dict, ort_
                      "why_optimizer": WHY_OPTIMIZER.get(net["training"]["optimizer"], ""),
                      "surface_acceptance_exponent": net["info"].get("surface_acceptance_exponent"),
                      "free_sifting_edge": net["info"].get("free_sifting_edge"),
+                     "entry_edge": net["info"].get("entry_edge"),
+                     "no_entry_edge": net["info"].get("no_entry_edge"),
                      "feature_bounds": net["info"].get("feature_bounds")},
         "valid_ranges": training["valid_ranges"],
         "valid_ranges_rule": training.get("valid_ranges_rule", ""),
