@@ -263,6 +263,11 @@ def main_comparison(args, work: Path) -> None:
             except RuntimeError as exc:
                 print(exc)
                 venv = None
+    from bedsorting.dem import warm_up
+
+    # every kernel compiled (or loaded from numba's cache) before any timed region: on a fresh
+    # install the first run would otherwise time the compilation (bench 2 at 0.19x, measured)
+    print(f"kernels compiled or loaded from numba's cache in {warm_up():.1f} s (not timed)", flush=True)
     ours = {}
     sim = settle_problem(threads=1)
     ours["settle"] = timed_run(sim, args.nsettle)

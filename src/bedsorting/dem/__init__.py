@@ -11,10 +11,12 @@ Modules, split the way LAMMPS splits a granular run:
 - :mod:`.sleeping` -- ``Sleep``: settled particles stop costing until a neighbour moves
 - :mod:`.output` -- LAMMPS dumps, checkpoints, progress bar
 - :mod:`.simulation` -- ``Simulation``, the thin object that wires them
+- :mod:`.warmup` -- ``warm_up``: every kernel compiled before anything is timed
 """
 from .fluid import Fluid
 from .material import Material
 from .simulation import Contacts, Simulation
 from .sleeping import Sleep
+from .warmup import warm_up
 
-__all__ = ["Simulation", "Material", "Fluid", "Contacts", "Sleep"]
+__all__ = ["Simulation", "Material", "Fluid", "Contacts", "Sleep", "warm_up"]
