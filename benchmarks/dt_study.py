@@ -132,12 +132,13 @@ def main(argv=None) -> int:
     return 0
 
 
-def paired(ref_values, values) -> tuple[float, float, int]:
-    """Mean bed-by-bed difference, its standard error and how many beds share the mean's sign."""
+def paired(ref_values, values) -> tuple[float, float, int, int]:
+    """Mean bed-by-bed difference, its standard error, how many beds share the mean's sign, and
+    how many pairs there were (beds where both runs ended)."""
     d = np.asarray(values, float) - np.asarray(ref_values, float)
-    d = d[np.isfinite(d)]                                  # beds where both runs ended
+    d = d[np.isfinite(d)]
     se = float(d.std(ddof=1) / np.sqrt(d.size))
-    return float(d.mean()), se, int(np.sum(np.sign(d) == np.sign(d.mean())))
+    return float(d.mean()), se, int(np.sum(np.sign(d) == np.sign(d.mean()))), int(d.size)
 
 
 def print_paired(rows, seeds) -> None:
@@ -154,9 +155,8 @@ def print_paired(rows, seeds) -> None:
     for f, *_rest, per_bed in rows[1:]:
         ds = paired(ref_surface, [sp[0] for sp, _, _ in per_bed])
         db = paired(ref_beta, [b for _, b, _ in per_bed])
-        n = int(np.sum([np.isfinite(b) for _, b, _ in per_bed]) if ref else 0)
-        print(f"| {f:g} | {ds[0]:+.3f} +- {ds[1]:.3f} ({ds[2]}/{n}) | "
-              f"{db[0]:+.3f} +- {db[1]:.3f} ({db[2]}/{n}) |")
+        print(f"| {f:g} | {ds[0]:+.3f} +- {ds[1]:.3f} ({ds[2]}/{ds[3]}) | "
+              f"{db[0]:+.3f} +- {db[1]:.3f} ({db[2]}/{db[3]}) |")
 
 
 if __name__ == "__main__":

@@ -166,8 +166,8 @@ def print_paired(rows) -> None:
 
     print("\nwith - without sleeping over the runs: mean +- standard error (runs with that sign)")
     for name, key in (("surface share", "split"), ("surface beta", "beta")):
-        mean, se, same = paired([r[1][key][0] for r in rows], [r[2][key][0] for r in rows])
-        print(f"  {name}: {mean:+.4f} +- {se:.4f} ({same}/{len(rows)})")
+        mean, se, same, n = paired([r[1][key][0] for r in rows], [r[2][key][0] for r in rows])
+        print(f"  {name}: {mean:+.4f} +- {se:.4f} ({same}/{n})")
 
 
 def _figure(rows, path: Path) -> None:

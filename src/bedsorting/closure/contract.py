@@ -94,12 +94,17 @@ def as_float_array(name: str, value) -> np.ndarray:
     raise ValueError(f"{name}: expected real numbers, got values of dtype {array.dtype}")
 
 
+def _number(name: str, value, where: str, valid: str) -> float:
+    """``float(value)`` of the closure constant ``name``, or a ValueError naming it and ``valid``."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: {name} {value!r} is not a number; valid: {valid}") from None
+
+
 def check_acceptance_exponent(value, where: str) -> float:
     """``kappa`` of a closure file: a number >= 1 (``inf`` allowed: the hard cap)."""
-    try:
-        kappa = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{where}: surface_acceptance_exponent {value!r} is not a number; valid: >= 1") from None
+    kappa = _number("surface_acceptance_exponent", value, where, ">= 1")
     if not kappa >= 1.0:                      # NaN fails too
         raise ValueError(f"{where}: surface_acceptance_exponent {kappa!r} is invalid; valid: >= 1 (inf: hard cap)")
     return kappa
@@ -107,10 +112,7 @@ def check_acceptance_exponent(value, where: str) -> float:
 
 def check_free_sifting_edge(value, where: str) -> float:
     """The smallest throat ratio of a closure's data (``free_sifting_edge``): a number in (0, 1]."""
-    try:
-        edge = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{where}: free_sifting_edge {value!r} is not a number; valid: (0, 1]") from None
+    edge = _number("free_sifting_edge", value, where, "(0, 1]")
     if not 0.0 < edge <= 1.0:
         raise ValueError(f"{where}: free_sifting_edge {edge!r} is invalid; valid: (0, 1] (a throat ratio d85/D15)")
     return edge
@@ -119,16 +121,17 @@ def check_free_sifting_edge(value, where: str) -> float:
 def check_entry_edges(entry, no_entry, where: str) -> tuple[float, float]:
     """``entry_edge`` and ``no_entry_edge`` of a closure file: throat ratios with
     ``0 < entry_edge < no_entry_edge <= 1``."""
-    edges = []
-    for name, value in (("entry_edge", entry), ("no_entry_edge", no_entry)):
-        try:
-            edges.append(float(value))
-        except (TypeError, ValueError):
-            raise ValueError(f"{where}: {name} {value!r} is not a number; valid: (0, 1]") from None
-    if not 0.0 < edges[0] < edges[1] <= 1.0:
-        raise ValueError(f"{where}: entry_edge {edges[0]!r} and no_entry_edge {edges[1]!r} are invalid; valid: "
+    e1, e2 = (_number(name, value, where, "(0, 1]") for name, value in (("entry_edge", entry),
+                                                                      ("no_entry_edge", no_entry)))
+    if not 0.0 < e1 < e2 <= 1.0:
+        raise ValueError(f"{where}: entry_edge {e1!r} and no_entry_edge {e2!r} are invalid; valid: "
                          f"0 < entry_edge < no_entry_edge <= 1 (throat ratios d85/D15)")
-    return edges[0], edges[1]
+    return e1, e2
+
+
+#: The closure constants a model file may carry beside its graph or coefficients (ONNX metadata
+#: ``bedsorting.<key>``, Cui JSON keys), read by :meth:`BaseClosure._read_constants`.
+CONSTANT_KEYS = ("surface_acceptance_exponent", "free_sifting_edge", "entry_edge", "no_entry_edge")
 
 
 def check_inputs(inputs: Mapping[str, object], valid_ranges: Mapping[str, tuple[float, float]],
@@ -323,11 +326,11 @@ class BaseClosure:
     surface_acceptance_exponent: float = float("inf")
     #: the smallest throat ratio d85/D15 of the closure's data: below it the outputs go toward
     #: free sifting, reached at :data:`~bedsorting.closure.physics.FREE_SIFTING_THROAT_RATIO`
-    #: (:meth:`_toward_free_sifting`); 0: off (the closure's own values everywhere)
+    #: (:meth:`_beyond_the_data`); 0: off (the closure's own values everywhere)
     free_sifting_edge: float = 0.0
     #: the largest throat ratio at which the closure's data put fines below the surface, and the
     #: smallest above it where none entered: between them the surface's passage falls to 0
-    #: (:meth:`_toward_free_sifting`, :func:`~bedsorting.closure.physics.toward_no_entry`);
+    #: (:meth:`_beyond_the_data`, :func:`~bedsorting.closure.physics.toward_no_entry`);
     #: no_entry_edge 0: off
     entry_edge: float = 0.0
     no_entry_edge: float = 0.0
@@ -388,7 +391,7 @@ class BaseClosure:
             res = {k: (np.full(n, v, dtype=np.float64) if np.ndim(v) == 0 else
                        np.array(np.broadcast_to(v, (n,)), dtype=np.float64) if np.shape(v) != (n,) else v)
                    for k, v in res.items()}
-            res = {k: v.reshape(shape) for k, v in self._toward_free_sifting(res, flat).items()}
+            res = {k: v.reshape(shape) for k, v in self._beyond_the_data(res, flat).items()}
             check_outputs(res, self._output_where())
             return res
         result = out
@@ -400,7 +403,7 @@ class BaseClosure:
             res = self._evaluate({k: (a if a.ndim == 0 else a[start:stop]) for k, a in flat.items()})
             for k in OUTPUT_NAMES:
                 out[k][start:stop] = res[k]
-            self._toward_free_sifting({k: out[k][start:stop] for k in OUTPUT_NAMES},
+            self._beyond_the_data({k: out[k][start:stop] for k in OUTPUT_NAMES},
                                       {k: (a if a.ndim == 0 else a[start:stop]) for k, a in flat.items()})
             try:
                 check_outputs({k: out[k][start:stop] for k in OUTPUT_NAMES}, self._output_where())
@@ -434,7 +437,7 @@ class BaseClosure:
         if entry is not None:
             self.entry_edge, self.no_entry_edge = check_entry_edges(entry, no_entry, where)
 
-    def _toward_free_sifting(self, res: dict[str, np.ndarray], inputs: dict[str, np.ndarray]) -> dict:
+    def _beyond_the_data(self, res: dict[str, np.ndarray], inputs: dict[str, np.ndarray]) -> dict:
         """Above :attr:`entry_edge` scale the surface's passage toward none at :attr:`no_entry_edge`
         (:func:`~bedsorting.closure.physics.toward_no_entry`); below :attr:`free_sifting_edge`
         (the smallest throat ratio of the closure's data) blend

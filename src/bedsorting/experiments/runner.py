@@ -428,10 +428,7 @@ def _run_locked(cfg: RunConfig, folder: RunFolder, lock: FolderLock, progress, e
         manifest["error"] = f"{type(exc).__name__}: {exc}"
         if isinstance(exc, KeyboardInterrupt):
             manifest["status"] = "interrupted"
-            ck = manifest.get("checkpoint")
-            log("interrupted; " + (f"resumes from its checkpoint at t = {ck['time']:.6g} s" if ck else
-                                   "no checkpoint yet: resumes from the start")
-                + f" with: bedsorting dem run {folder.path}")
+            log(_interrupted_line(manifest, "interrupted") + f" with: bedsorting dem run {folder.path}")
         else:
             manifest["status"] = "failed"
             log(f"failed: {manifest['error']}")
@@ -439,6 +436,13 @@ def _run_locked(cfg: RunConfig, folder: RunFolder, lock: FolderLock, progress, e
         log.flush()
         raise
     return RunResult(folder, manifest)
+
+
+def _interrupted_line(manifest: dict, what: str) -> str:
+    """``what``, then where an interrupted run resumes from (its last checkpoint, or the start)."""
+    ck = manifest.get("checkpoint")
+    return f"{what}; " + (f"resumes from its checkpoint at t = {ck['time']:.6g} s" if ck else
+                          "no checkpoint yet: resumes from the start")
 
 
 def mark_interrupted(path, why: str, wait: float = 5.0) -> bool:
@@ -457,10 +461,8 @@ def mark_interrupted(path, why: str, wait: float = 5.0) -> bool:
                 manifest["status"] = "interrupted"
                 manifest["error"] = f"KeyboardInterrupt: {why}"
                 folder.write_manifest(manifest)
-                ck = manifest.get("checkpoint")
                 log = _Log(folder.log_path, None)
-                log(f"interrupted ({why}); " + (f"resumes from its checkpoint at t = {ck['time']:.6g} s" if ck
-                                                else "no checkpoint yet: resumes from the start"))
+                log(_interrupted_line(manifest, f"interrupted ({why})"))
                 log.flush()
                 return True
         except FolderLockedError:       # its process still works in it (or is not gone yet)

@@ -386,7 +386,7 @@ class Sweep:
                 stopped = [r for r in todo if r.name not in rows]
                 for r in stopped:
                     mark_interrupted(r.folder, "the sweep was interrupted")
-                say(f"sweep {self.name}: interrupted; {len(rows)} run(s) ended, {len(stopped)} stopped "
+                say(f"sweep {self.name}: interrupted; {len(todo) - len(stopped)} run(s) ended, {len(stopped)} stopped "
                     f"(each resumes from its last checkpoint): run the same command again to go on")
                 raise
             finally:

@@ -267,16 +267,9 @@ def free_sifting_edge(dataset) -> float:
     return float(t.min())
 
 
-def _entry_edges_info(model) -> dict:
-    """``entry_edge`` and ``no_entry_edge`` of a pulse fit (:func:`~.pulse_training.entry_edges`),
-    for its metadata; nothing when the gate is off."""
-    entry, no_entry = getattr(model, "entry_edges", (0.0, 0.0))
-    return {"entry_edge": float(entry), "no_entry_edge": float(no_entry)} if no_entry > 0.0 else {}
-
-
 def fit_on_pulses(dataset, fit: Mapping[str, Any], training):
     """The pulse fit (:func:`~.pulse_training.fit_pulse_closure`): ``(ClosureNet, TrainingResult, info)``."""
-    from bedsorting.surrogate.pulse_training import fit_pulse_closure, validation_runs
+    from bedsorting.surrogate.pulse_training import entry_edge_keys, fit_pulse_closure, validation_runs
 
     settings = _pulse_fit_settings(fit)
     model, result = fit_pulse_closure(dataset, settings, training)
@@ -286,7 +279,7 @@ def fit_on_pulses(dataset, fit: Mapping[str, Any], training):
             "feature_bounds": [model.feature_lo.tolist(), model.feature_hi.tolist()],
             "surface_acceptance_exponent": float(model.acceptance_exponent.detach()),
             "free_sifting_edge": free_sifting_edge(dataset),
-            **_entry_edges_info(model),
+            **entry_edge_keys(model),
             "training_rows": int((~dataset.is_test & ~val).sum()), "validation_rows": int(val.sum()),
             "validation_runs": sorted({str(g) for g in dataset.groups[val]})}
     return model, result, info
@@ -331,7 +324,7 @@ def fit_cui_on_pulses(dataset, preset, valid_ranges, data_sha256: str, dem_confi
     import time
 
     from bedsorting.surrogate.fits import closure_settings
-    from bedsorting.surrogate.pulse_training import fit_pulse_cui
+    from bedsorting.surrogate.pulse_training import entry_edge_keys, fit_pulse_cui
 
     training, fit = closure_settings(preset)
     t0 = time.perf_counter()
@@ -344,7 +337,7 @@ def fit_cui_on_pulses(dataset, preset, valid_ranges, data_sha256: str, dem_confi
                                                               "dem_config_hash": dem_config_hash,
                                                               "best_step": result.best_step})
     params["free_sifting_edge"] = free_sifting_edge(dataset)
-    params.update(_entry_edges_info(model))
+    params.update(entry_edge_keys(model))
     return params, {"wall_time_s": time.perf_counter() - t0, "best_validation_loss": result.best_validation_loss,
                     "steps": result.steps}
 

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from bedsorting import __version__
+from bedsorting.closure.contract import CONSTANT_KEYS
 from bedsorting.io.files import atomic_write_json, atomic_write_text, sha256_file
 from bedsorting.surrogate.report import metrics_text
 
@@ -81,10 +82,7 @@ def write_model_card(folder, onnx_path, preset, data: dict, training: dict, ort_
                      "rows": {k: net["info"][k] for k in ("training_rows", "validation_rows")},
                      "validation_runs": net["info"]["validation_runs"],
                      "why_optimizer": WHY_OPTIMIZER.get(net["training"]["optimizer"], ""),
-                     "surface_acceptance_exponent": net["info"].get("surface_acceptance_exponent"),
-                     "free_sifting_edge": net["info"].get("free_sifting_edge"),
-                     "entry_edge": net["info"].get("entry_edge"),
-                     "no_entry_edge": net["info"].get("no_entry_edge"),
+                     **{k: net["info"].get(k) for k in CONSTANT_KEYS},
                      "feature_bounds": net["info"].get("feature_bounds")},
         "valid_ranges": training["valid_ranges"],
         "valid_ranges_rule": training.get("valid_ranges_rule", ""),

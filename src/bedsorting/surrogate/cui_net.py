@@ -107,8 +107,9 @@ class CuiNet(nn.Module):
             net.phi_raw.copy_(torch.tensor([_softplus_inverse(max(c["phi"], 1e-12)) for c in layers], dtype=dtype))
             net.acceptance_raw.copy_(torch.tensor(_softplus_inverse(params["surface_acceptance_exponent"] - 1.0),
                                                   dtype=dtype))
-        if "no_entry_edge" in params:
-            net.entry_edges = (float(params["entry_edge"]), float(params["no_entry_edge"]))
+        from bedsorting.surrogate.pulse_training import set_entry_edges
+
+        set_entry_edges(net, params)
         return net
 
     @staticmethod

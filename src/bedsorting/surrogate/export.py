@@ -29,12 +29,14 @@ import copy
 import json
 import os
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
 from bedsorting import __version__
-from bedsorting.closure.contract import CONTRACT_VERSION, INPUT_NAMES, INPUTS, METADATA_PREFIX, OUTPUT_NAMES, OUTPUTS
+from bedsorting.closure.contract import (CONSTANT_KEYS, CONTRACT_VERSION, INPUT_NAMES, INPUTS, METADATA_PREFIX,
+                                        OUTPUT_NAMES, OUTPUTS)
 from bedsorting.io.files import atomic_write_bytes
 
 __all__ = ["OPSET", "SEALED_ZETA", "export_closure_onnx", "closure_metadata", "compare_with_torch",
@@ -67,16 +69,16 @@ def _contract_module(net):
 
 
 def closure_metadata(valid_ranges: dict, training_data_sha256: str, dem_config_hash: str, test_metrics: dict,
-                     training: dict | None = None, surface_acceptance_exponent: float | None = None,
-                     free_sifting_edge: float | None = None, entry_edges: tuple | None = None) -> dict:
+                     training: dict | None = None, constants: Mapping | None = None) -> dict:
     """The ``metadata_props`` of an exported closure (keys without the ``bedsorting.`` prefix).
 
-    ``surface_acceptance_exponent``: the closure's ``kappa`` of the surface acceptance
-    ``1 - x_a^kappa`` of the two-layer split (docs/design.md section 1); absent: the hard cap.
-    ``free_sifting_edge``: the smallest throat ratio d85/D15 of the training data, below which
-    the runtime blends the outputs toward free sifting (docs/design.md section 2); absent: off.
-    ``entry_edges``: ``(entry_edge, no_entry_edge)``, the throat ratios between which the runtime
-    scales the surface's passage to none (docs/design.md section 2); absent: off.
+    ``constants``: the closure constants of :data:`~bedsorting.closure.contract.CONSTANT_KEYS`
+    (a fit's info; other keys and None values are left out): ``surface_acceptance_exponent``,
+    the ``kappa`` of the surface acceptance ``1 - x_a^kappa`` of the two-layer split
+    (docs/design.md section 1; absent: the hard cap); ``free_sifting_edge``, the smallest throat
+    ratio d85/D15 of the training data, below which the runtime blends the outputs toward free
+    sifting; ``entry_edge`` and ``no_entry_edge``, the throat ratios between which the runtime
+    scales the surface's passage to none (docs/design.md section 2; absent: off).
     """
     missing = [n for n in INPUT_NAMES if n not in valid_ranges]
     if missing:
@@ -94,11 +96,7 @@ def closure_metadata(valid_ranges: dict, training_data_sha256: str, dem_config_h
         "package_version": __version__,
         "test_metrics": json.dumps(test_metrics, default=float),
         "training": json.dumps(training or {}, default=float),
-        **({} if surface_acceptance_exponent is None
-           else {"surface_acceptance_exponent": repr(float(surface_acceptance_exponent))}),
-        **({} if free_sifting_edge is None else {"free_sifting_edge": repr(float(free_sifting_edge))}),
-        **({} if entry_edges is None else {"entry_edge": repr(float(entry_edges[0])),
-                                           "no_entry_edge": repr(float(entry_edges[1]))}),
+        **{k: repr(float(constants[k])) for k in CONSTANT_KEYS if (constants or {}).get(k) is not None},
     }
 
 

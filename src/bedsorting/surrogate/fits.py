@@ -91,6 +91,7 @@ def save_closure_net(path, model, info: dict) -> Path:
 def load_closure_net(path):
     """The :class:`~.networks.ClosureNet` saved by :func:`save_closure_net` (float64, eval mode)."""
     from bedsorting.surrogate.networks import ClosureNet
+    from bedsorting.surrogate.pulse_training import set_entry_edges
     from bedsorting.surrogate.training import load_weights
 
     state, meta = load_weights(path)
@@ -100,8 +101,7 @@ def load_closure_net(path):
             net = ClosureNet(tuple(meta["hidden"]), info["feature_mean"], info["feature_std"], info["zeta_scale"],
                              features=tuple(info["features"]))
         net.load_state_dict(state)
-        if info.get("no_entry_edge"):
-            net.entry_edges = (float(info["entry_edge"]), float(info["no_entry_edge"]))
+        set_entry_edges(net, info)
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise ValueError(f"{path}: not the weights of a closure net ({type(exc).__name__}: {exc})") from None
     return net.eval()

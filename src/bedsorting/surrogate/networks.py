@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from bedsorting.closure.contract import INPUT_NAMES
-from bedsorting.closure.physics import THROAT_Z85
+from bedsorting.closure.physics import THROAT_Z85, throat_ratio
 from bedsorting.surrogate import torch_physics
 
 LAYERS = ("surface", "subsurface")
@@ -169,7 +169,7 @@ class ClosureNet(nn.Module):
         values = {"size_ratio": size_ratio, "gravel_porosity": gravel_porosity, "fine_porosity": fine_porosity,
                   "gravel_gsd_sigma": gravel_gsd_sigma, "fine_gsd_sigma": fine_gsd_sigma}
         if "throat_ratio" in self.feature_names:
-            values["throat_ratio"] = size_ratio * (fine_gsd_sigma * gravel_gsd_sigma) ** Z85
+            values["throat_ratio"] = torch_physics.throat_ratio(size_ratio, fine_gsd_sigma, gravel_gsd_sigma)
         return torch.stack([torch.log(values[n]) if n in LOG_FEATURES else values[n] for n in self.feature_names],
                            dim=-1)
 
@@ -219,8 +219,7 @@ def closure_features_numpy(inputs: dict[str, np.ndarray], features: tuple = None
     features = DEFAULT_FEATURES if features is None else features
     values = dict(inputs)
     if "throat_ratio" in features:
-        values["throat_ratio"] = (np.asarray(inputs["size_ratio"])
-                                  * (np.asarray(inputs["fine_gsd_sigma"]) * np.asarray(inputs["gravel_gsd_sigma"])) ** Z85)
+        values["throat_ratio"] = throat_ratio(inputs["size_ratio"], inputs["fine_gsd_sigma"], inputs["gravel_gsd_sigma"])
     return np.stack([np.log(values[n]) if n in LOG_FEATURES else np.asarray(values[n]) for n in features], axis=-1)
 
 

@@ -253,11 +253,6 @@ def _export_settings(ctx: PipelineContext) -> dict:
     return {"opset": OPSET, "preset": ctx.preset.name, "description": ctx.preset.description}
 
 
-def _entry_edges(info: dict) -> tuple | None:
-    """``(entry_edge, no_entry_edge)`` of a pulse fit's info, or None (the gate off)."""
-    return (info["entry_edge"], info["no_entry_edge"]) if info.get("no_entry_edge") else None
-
-
 def export_closure(ctx: PipelineContext, inputs: dict) -> StageResult:
     """``export/closure.onnx`` (checked against torch and loaded by ``OnnxClosure``) and its model card."""
     from bedsorting.closure import OnnxClosure
@@ -279,9 +274,7 @@ def export_closure(ctx: PipelineContext, inputs: dict) -> StageResult:
     meta = closure_metadata(training["valid_ranges"], data["sha256"]["closure.csv"], data["dem_config_hash"],
                             test_metrics, {"optimizer": run["optimizer"], "threads": run["threads"],
                                            "pipeline_preset": ctx.preset.name},
-                            training["closure_net"]["info"].get("surface_acceptance_exponent"),
-                            training["closure_net"]["info"].get("free_sifting_edge"),
-                            _entry_edges(training["closure_net"]["info"]))
+                            training["closure_net"]["info"])
     onnx_path = export_closure_onnx(net, folder / "closure.onnx", meta)
     columns = {n: closure.column(n) for n in INPUT_NAMES}
     test_inputs = {n: v[closure.is_test] if closure.is_test.any() else v for n, v in columns.items()}

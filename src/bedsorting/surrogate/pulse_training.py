@@ -35,10 +35,12 @@ from bedsorting.closure.contract import INPUT_NAMES
 from bedsorting.surrogate import torch_physics
 from bedsorting.surrogate.datasets import TabularDataset
 from bedsorting.surrogate.metrics import regression_metrics
-from bedsorting.surrogate.networks import Z85, ClosureNet, closure_features_numpy, standardisation
+from bedsorting.closure.physics import throat_ratio
+from bedsorting.surrogate.networks import ClosureNet, closure_features_numpy, standardisation
 from bedsorting.surrogate.training import TrainingSettings, deterministic, train
 
-__all__ = ["PulseFitSettings", "fit_pulse_closure", "fit_pulse_cui", "default_pulse_training", "make_loss", "predict_split", "pulse_metrics", "validation_runs", "entry_edges"]
+__all__ = ["PulseFitSettings", "fit_pulse_closure", "fit_pulse_cui", "default_pulse_training", "make_loss", "predict_split", "pulse_metrics", "validation_runs", "entry_edges",
+           "entry_edge_keys", "set_entry_edges"]
 
 PULSE_FEATURES = ("throat_ratio", "gravel_gsd_sigma", "fine_gsd_sigma")
 
@@ -85,7 +87,7 @@ def _closure(model, batch: dict, x_cap: float):
     log_zeta = torch_physics.log_trapping_coefficient(beta, beta_sat, zeta0, phi, x_cap=x_cap)
     entry, no_entry = getattr(model, "entry_edges", (0.0, 0.0))
     if no_entry > 0.0:   # the surface's passage falls to none at the no-entry edge: zeta*_a -> zeta*_a / g
-        throat = batch["size_ratio"] * (batch["fine_gsd_sigma"] * batch["gravel_gsd_sigma"]) ** Z85
+        throat = torch_physics.throat_ratio(batch["size_ratio"], batch["fine_gsd_sigma"], batch["gravel_gsd_sigma"])
         g = torch_physics.surface_passage_weight(throat, entry, no_entry)
         log_zeta = torch.stack([log_zeta[..., 0] - torch.log(torch.clamp(g, min=1e-6)), log_zeta[..., 1]], dim=-1)
     return beta, beta_sat, log_zeta
@@ -154,8 +156,7 @@ def entry_edges(dataset: TabularDataset) -> tuple[float, float]:
     smallest throat ratio of the runs above it (none of which did); ``(0, 0)`` (off) when no
     training run lies above the last that took fines in, or none took any."""
     train = ~dataset.is_test
-    throat = (_column(dataset, "size_ratio") * (_column(dataset, "fine_gsd_sigma")
-                                                * _column(dataset, "gravel_gsd_sigma")) ** Z85)[train]
+    throat = throat_ratio(*(_column(dataset, n)[train] for n in ("size_ratio", "fine_gsd_sigma", "gravel_gsd_sigma")))
     below = _column(dataset, "split_subsurface")[train] > 0.0
     groups = dataset.groups[train]
     entered = {g for g in set(groups) if below[groups == g].any()}
@@ -164,6 +165,19 @@ def entry_edges(dataset: TabularDataset) -> tuple[float, float]:
         return 0.0, 0.0
     above = throat[(throat > max(t_in)) & ~np.isin(groups, list(entered))]
     return (max(t_in), float(above.min())) if above.size else (0.0, 0.0)
+
+
+def entry_edge_keys(model) -> dict:
+    """``entry_edge`` and ``no_entry_edge`` of a fitted model, for its info, metadata and Cui
+    JSON; nothing when the gate is off."""
+    entry, no_entry = getattr(model, "entry_edges", (0.0, 0.0))
+    return {"entry_edge": float(entry), "no_entry_edge": float(no_entry)} if no_entry > 0.0 else {}
+
+
+def set_entry_edges(model, keys) -> None:
+    """The inverse of :func:`entry_edge_keys`: the gate of a model read back from ``keys``."""
+    if keys.get("no_entry_edge"):
+        model.entry_edges = (float(keys["entry_edge"]), float(keys["no_entry_edge"]))
 
 
 def validation_runs(dataset: TabularDataset, every: int) -> np.ndarray:

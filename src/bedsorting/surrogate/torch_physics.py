@@ -22,6 +22,13 @@ import math
 
 import torch
 
+from bedsorting.closure.physics import THROAT_Z85
+
+
+def throat_ratio(size_ratio: torch.Tensor, fine_gsd_sigma: torch.Tensor, gravel_gsd_sigma: torch.Tensor) -> torch.Tensor:
+    """``d85 / D15 = (d/D) (sigma_f sigma_g)^z85``, :func:`bedsorting.closure.physics.throat_ratio`."""
+    return size_ratio * (fine_gsd_sigma * gravel_gsd_sigma) ** THROAT_Z85
+
 
 def saturation_fine_fraction(gravel_porosity: torch.Tensor, fine_porosity: torch.Tensor,
                              bridging_factor: torch.Tensor) -> torch.Tensor:
