@@ -59,6 +59,35 @@ def test_multigrid_full_list_equals_brute_force_pairs():
     assert got == want
 
 
+@pytest.mark.parametrize("cells", [2, 3])
+def test_periodic_boxes_of_two_and_three_cells_hold_the_brute_force_pairs(cells):
+    """A search reads each row of cells along x as one or two runs of consecutive cells (two
+    where the row wraps around a periodic side); with 2 or 3 cells per periodic side every
+    search wraps: the half list holds exactly the pairs within cutoff under the minimum image."""
+    rng = np.random.default_rng(11 + cells)
+    r0, skin = 5e-4, 2e-4
+    L = np.array([(cells + 0.5) * (2 * r0 + skin), (cells + 0.5) * (2 * r0 + skin), 0.004])
+    n = 60 * cells
+    pos = rng.random((n, 3)) * L
+    r = np.full(n, r0)
+    periodic = np.array([True, True, False])
+    level, rmax = assign_levels(r)
+    offsets, nbr = build_neighbour_list(
+        pos, r, np.zeros(n, np.bool_), level, rmax, skin, np.zeros(3), L, periodic, np.arange(n, dtype=np.int64),
+        np.full(n, -1, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0, np.int64),
+        np.zeros((0, 3)))[:2]
+    got = [(min(i, int(j)), max(i, int(j))) for i in range(n) for j in nbr[offsets[i]:offsets[i + 1]]]
+    assert len(got) == len(set(got))
+    want = set()
+    for i in range(n):
+        for j in range(i + 1, n):
+            dv = pos[i] - pos[j]
+            dv[:2] -= L[:2] * np.round(dv[:2] / L[:2])
+            if np.linalg.norm(dv) < 2 * r0 + skin:
+                want.add((i, j))
+    assert len(want) > 2 * n and set(got) == want
+
+
 def test_rows_longer_than_the_one_pass_buffer_give_the_same_list():
     """A build searches each row once into a buffer of a few entries per row, sized from the old
     list's mean row length; a longer row is searched again.  Dense spheres with a large skin (about

@@ -723,6 +723,7 @@ class Simulation:
         # else an update around the particles that moved (asleep and frozen ones do not)
         sort_due = (self._n_rebuilds + self._n_updates) % self._sort_every == 0 and n > 1
         moved = None
+        new_levels = self._full_rebuild or sort_due or self._levels is None   # radii or their order changed
         if not (self._full_rebuild or sort_due):
             moved = np.any(self._pos != self._xref, axis=1)
             if int(moved.sum()) > n // 3:      # past ~0.4 n an update costs more than a build
@@ -745,7 +746,9 @@ class Simulation:
                 nk = k.max(axis=0) + 1
                 key = (k[:, 2] * nk[1] + k[:, 1]) * nk[0] + k[:, 0]
                 self._permute(np.argsort(key, kind="stable"))
-            self._levels = level, rmax = assign_levels(self._radius)
+            if new_levels:
+                self._levels = assign_levels(self._radius)
+            level, rmax = self._levels
             build = build_neighbour_list if self._threaded() else build_neighbour_list_serial
             self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries, self._t_rows = build(
                 self._pos, self._radius, self._frozen, level, rmax, float(self._skin), self._box_lo, self._box_len,

@@ -25,16 +25,21 @@ def wall_arrays(names, box_lo, box_hi):
     return axis, sign, pos
 
 
+@njit(cache=True)
 def near_walls(pos, radius, skin, wall_axis, wall_sign, wall_pos):
     """Bit mask (uint8) per particle of the walls closer than ``r + skin`` to its surface.
 
     Computed at each list build: a particle moves less than ``skin/2`` before the next, so
     the walls not in its mask cannot touch it (and their histories are already reset).
     """
-    near = np.zeros(pos.shape[0], np.uint8)
-    for w in range(wall_axis.shape[0]):
-        h = (pos[:, wall_axis[w]] - wall_pos[w]) * wall_sign[w]
-        near |= np.where(h < radius + skin, np.uint8(1 << w), np.uint8(0)).astype(np.uint8)
+    n = pos.shape[0]
+    near = np.zeros(n, np.uint8)
+    for i in range(n):
+        m = 0
+        for w in range(wall_axis.shape[0]):
+            if (pos[i, wall_axis[w]] - wall_pos[w]) * wall_sign[w] < radius[i] + skin:
+                m |= 1 << w
+        near[i] = m
     return near
 
 
