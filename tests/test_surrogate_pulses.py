@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from bedsorting.analysis.replay import load_pulse_run, replay
+from bedsorting.analysis.replay import bed_spread, bed_spread_table, load_pulse_run, replay
 from bedsorting.experiments.config import load_config
 from bedsorting.surrogate import torch_physics
 from bedsorting.surrogate.cui_net import CuiNet
@@ -27,13 +27,16 @@ GEOMETRY = {"area": AREA, "bed_surface_z": 0.07, "edges": [0.0, 0.05, 0.07, 0.07
             "pore_volume": AREA * 0.07 * P_G, "floor_z": 0.0, "below_gravel_volume": 0.0}
 
 
-def write_run(folder, size_ratio, changes, fed_count=200, stop_reason="saturation"):
+def write_run(folder, size_ratio, changes, fed_count=200, stop_reason="saturation", bed=None):
     """A pulse run folder: config.toml, manifest.json and pulses.json with the given per-pulse
-    region changes ``(surface, subsurface, top)`` in m^3."""
+    region changes ``(surface, subsurface, top)`` in m^3 (``bed``: the bed file's hash)."""
     folder.mkdir(parents=True)
     cfg = load_config("closure-saturation", {"fines.size_ratio": size_ratio})
     (folder / "config.toml").write_text(cfg.to_toml())
-    (folder / "manifest.json").write_text(json.dumps({"stop_reason": stop_reason, "bed_surface_z": 0.07}))
+    manifest = {"stop_reason": stop_reason, "bed_surface_z": 0.07}
+    if bed is not None:
+        manifest["bed"] = {"sha256": bed}
+    (folder / "manifest.json").write_text(json.dumps(manifest))
     pulses = []
     for k, (sur, sub, top) in enumerate(changes):
         change = {"below": 0.0, "subsurface": sub, "surface": sur, "crest": 0.0, "top": top}
@@ -178,3 +181,30 @@ def test_validation_every_zero_fits_every_training_run_and_one_is_refused(tmp_pa
     assert set(ds.groups[validation_runs(ds, 2)]) == {"r0.250"}          # every second training run by name
     with pytest.raises(ValueError, match="validation_every 1 is invalid"):
         validation_runs(ds, 1)
+
+
+def test_bed_spread_compares_runs_of_the_same_grains_on_other_beds_only(tmp_path):
+    """The replay's figures between DEM runs of one d/D on different beds, by hand: pairs of runs on
+    one bed are skipped, a ratio with one run has no spread, nor a run that has not stopped;
+    per-pulse differences over the pulses both runs have."""
+    v = 1e-6
+    a = write_run(tmp_path / "a", 0.3, [(v, 0.0, 0.0), (0.5 * v, 0.0, 0.5 * v)], bed="bed-1")
+    b = write_run(tmp_path / "b", 0.3, [(0.8 * v, 0.2 * v, 0.0), (0.1 * v, 0.0, 0.9 * v), (0.0, 0.0, v)], bed="bed-2")
+    c = write_run(tmp_path / "c", 0.3, [(0.6 * v, 0.4 * v, 0.0)], bed="bed-1")      # a's bed: no pair with a
+    alone = write_run(tmp_path / "d", 0.2, [(v, 0.0, 0.0)], bed="bed-3")
+    running = write_run(tmp_path / "e", 0.3, [(0.0, 0.0, v)], bed="bed-4", stop_reason=None)   # not an end state
+    spreads = bed_spread([a, b, c, alone, running])
+    assert len(spreads) == 1
+    s = spreads[0]
+    assert s.material["size_ratio"] == pytest.approx(0.3) and len(s.runs) == 3
+    # a-b: pulse 2 differs by 0.4 (surface 0.5 / 0.1, top 0.5 / 0.9); b-c: pulse 1 by 0.2
+    np.testing.assert_allclose(s.pulse, [0.4, 0.2], atol=1e-12)
+    # cumulative splits: a 0.75 / 0 / 0.25, b 0.3 / 0.2/3 / 1.9/3, c 0.6 / 0.4 / 0
+    np.testing.assert_allclose(s.final_split, [0.45, max(0.3, 0.4 - 0.2 / 3, 1.9 / 3)], atol=1e-12)
+    beta = lambda vol, n: vol / (vol + _v_g(n))  # noqa: E731
+    want_ab = max(abs(beta(1.5 * v, 2) - beta(0.9 * v, 2)), abs(0.0 - beta(0.2 * v, 5)))
+    want_bc = max(abs(beta(0.9 * v, 2) - beta(0.6 * v, 2)), abs(beta(0.2 * v, 5) - beta(0.4 * v, 5)))
+    np.testing.assert_allclose(s.beta, [want_ab, want_bc], rtol=1e-9)
+    assert s.summary()["worst_pulse"] == {"min": pytest.approx(0.2), "median": pytest.approx(0.3),
+                                          "max": pytest.approx(0.4)}
+    assert "0.200/0.300/0.400" in bed_spread_table(spreads)

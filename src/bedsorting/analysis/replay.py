@@ -25,6 +25,12 @@ The mapping of the DEM column onto the two-layer model (documented in docs/closu
 Figures of merit (:class:`ReplayResult`): per pulse, the largest difference of the three parts
 (surface, subsurface, top) as fractions of the pulse; at the end, the same for the cumulative
 split of everything that arrived, and each layer's ``beta``.
+
+The floor of these figures (:func:`bed_spread`): a closure sees the grains (sizes, sortings,
+porosities), not the bed they were poured into, so it cannot tell apart two runs of the same
+grains on different beds.  The same figures between such runs (one taken as the model of the
+other, pulses paired by their index: every pulse is the same share of the column's room) say how
+close any closure can come to a single run.
 """
 from __future__ import annotations
 
@@ -36,7 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PARTS", "PulseRun", "load_pulse_run", "ReplayResult", "replay", "replay_figure", "replay_table"]
+__all__ = ["PARTS", "PulseRun", "load_pulse_run", "ReplayResult", "replay", "replay_figure", "replay_table",
+           "BedSpread", "bed_spread", "bed_spread_table"]
 
 #: the parts of the split compared, in this order
 PARTS = ("surface", "subsurface", "top")
@@ -64,6 +71,7 @@ class PulseRun:
     below: np.ndarray               # (n,) the part of parts[:, 1] that went below the DEM's subsurface
     below_thickness: float          # m: the bed below the DEM's subsurface layer
     config: object = None           # the run's RunConfig
+    bed: str | None = None          # sha256 of the run's bed file (runs on one bed share it)
 
     @property
     def fractions(self) -> np.ndarray:
@@ -160,7 +168,8 @@ def load_pulse_run(folder: str | os.PathLike, rough_top: str = "surface") -> Pul
                     gravel_porosity=p_g, fed=np.array([r["fed_volume"] for r in records]), parts=parts,
                     stop_reason=manifest.get("stop_reason"), settled=np.array([r["settled"] for r in records]),
                     fed_count=np.array([r["fed_count"] for r in records]), below=change[:, 3],
-                    below_thickness=g.edges[0] - g.floor_z, config=cfg)
+                    below_thickness=g.edges[0] - g.floor_z, config=cfg,
+                    bed=(manifest.get("bed") or {}).get("sha256"))
 
 
 @dataclass
@@ -303,3 +312,78 @@ def replay_figure(results: "ReplayResult | list[ReplayResult]"):
     axes[0, 0].legend(fontsize=7)
     axes[1, 0].legend(fontsize=7)
     return fig
+
+
+@dataclass
+class BedSpread:
+    """The replay's figures between DEM runs of the same grains on different beds (module doc):
+    one value per pair of runs."""
+
+    material: dict                  # size_ratio, gravel_gsd_sigma, fine_gsd_sigma
+    runs: list                      # the runs' folders
+    pulse: np.ndarray               # (pairs,) largest per-pulse difference of the three parts
+    final_split: np.ndarray         # (pairs,) largest difference of the cumulative split
+    beta: np.ndarray                # (pairs,) largest difference of the layers' final beta
+
+    def summary(self) -> dict:
+        def stats(v):
+            return {"min": float(v.min()), "median": float(np.median(v)), "max": float(v.max())}
+        return {**self.material, "runs": [str(r) for r in self.runs], "pairs": int(len(self.pulse)),
+                "worst_pulse": stats(self.pulse), "final_split": stats(self.final_split), "beta": stats(self.beta)}
+
+
+def _grains(run: PulseRun) -> tuple:
+    """What a closure knows of a run's grains, rounded so that runs of one configuration on
+    different beds group together."""
+    return (round(run.fine_diameter / run.gravel_diameter, 6), round(run.gravel_gsd_sigma, 4),
+            round(run.fine_gsd_sigma, 4))
+
+
+def bed_spread(runs) -> list[BedSpread]:
+    """For every group of runs of the same grains (``d/D`` and both sigmas by mass) on two or
+    more beds, the replay's figures between each pair of runs on different beds (module doc;
+    two runs on one bed, e.g. the same configuration in two sweeps, are not a pair): the largest per-pulse
+    difference of the three parts over the pulses both runs have, the largest difference of
+    the cumulative split (each run's own pulses), and of the layers' ``beta`` at the end.
+    ``runs``: :class:`PulseRun` objects or run folders; those that have not stopped (no
+    ``stop_reason``: still running or interrupted) are left out, their last state is no end
+    state.  Groups in order of ``d/D``."""
+    runs = [r if isinstance(r, PulseRun) else load_pulse_run(r) for r in runs]
+    runs = [r for r in runs if r.stop_reason is not None]
+    groups: dict[tuple, list[PulseRun]] = {}
+    for r in runs:
+        groups.setdefault(_grains(r), []).append(r)
+    out = []
+    for key in sorted(groups):
+        members = groups[key]
+        pulse, final, beta = [], [], []
+        for i in range(len(members)):
+            for j in range(i + 1, len(members)):
+                a, b = members[i], members[j]
+                if a.bed is not None and a.bed == b.bed:
+                    continue
+                n = min(len(a.fed), len(b.fed))
+                pulse.append(float(np.abs(a.fractions[:n] - b.fractions[:n]).max()))
+                split_a, split_b = (r.parts.sum(axis=0) / r.fed.sum() for r in (a, b))
+                final.append(float(np.abs(split_a - split_b).max()))
+                beta.append(float(np.abs(a.beta()[-1] - b.beta()[-1]).max()))
+        if not pulse:
+            continue
+        out.append(BedSpread(material={"size_ratio": key[0], "gravel_gsd_sigma": key[1], "fine_gsd_sigma": key[2]},
+                             runs=[m.path for m in members], pulse=np.array(pulse), final_split=np.array(final),
+                             beta=np.array(beta)))
+    return out
+
+
+def bed_spread_table(spreads: list[BedSpread]) -> str:
+    """One line per group of :func:`bed_spread`: min / median / max over its pairs (text)."""
+    lines = ["DEM against DEM, the same grains on other beds (pulses paired by index): the floor of a closure's "
+             "figures", "  d/D      sigma_g sigma_f runs pairs   worst pulse min/median/max   final split     beta"]
+    for s in spreads:
+        m = s.material
+        row = [f"  {m['size_ratio']:<8.4g} {m['gravel_gsd_sigma']:<7.3g} {m['fine_gsd_sigma']:<7.3g} "
+               f"{len(s.runs):4d} {len(s.pulse):5d}"]
+        for v in (s.pulse, s.final_split, s.beta):
+            row.append(f"{v.min():.3f}/{np.median(v):.3f}/{v.max():.3f}")
+        lines.append(row[0] + "   " + "          ".join(row[1:2]) + "   " + "  ".join(row[2:]))
+    return "\n".join(lines)

@@ -14,7 +14,8 @@ def register(subparsers) -> None:
                     "closure-saturation preset; ours or LAMMPS runs in the same layout) one step each into a "
                     "one-node FineSedimentInfiltrator with the run's geometry and materials, and print and plot "
                     "the split of every pulse (surface, subsurface, top) and the layers' fine fractions, model "
-                    "against DEM (docs/closure-data.md).")
+                    "against DEM (docs/closure-data.md).  Runs of the same grains on different beds are also compared "
+                    "with each other: the floor of the figures a closure of the grains can reach.")
     p.add_argument("runs", metavar="RUN_DIR", nargs="+", help="pulse-and-settle run folder(s)")
     p.add_argument("--closure", default=None,
                    help="closure: 'cui', a .onnx or .json file (default: the shipped closure)")
@@ -29,7 +30,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bedsorting.analysis.replay import replay, replay_figure, replay_table
+    from bedsorting.analysis.replay import bed_spread, bed_spread_table, replay, replay_figure, replay_table
     from bedsorting.closure import load_closure
     from bedsorting.io.files import atomic_path, atomic_write_json
 
@@ -44,7 +45,12 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path(args.runs[0]) / "replay"
     out.mkdir(parents=True, exist_ok=True)
     summaries = [r.summary() for r in results]
-    atomic_write_json(out / "replay.json", {"closure": str(args.closure or "default"), "runs": summaries})
+    spreads = bed_spread([r.run for r in results])
+    if spreads:
+        print(bed_spread_table(spreads))
+        print()
+    atomic_write_json(out / "replay.json", {"closure": str(args.closure or "default"), "runs": summaries,
+                                            "bed_spread": [s.summary() for s in spreads]})
     with atomic_path(out / "replay.png") as tmp:
         replay_figure(results).savefig(tmp, dpi=120, format="png")
     worst = max(s["final_split_error"] for s in summaries)
