@@ -67,8 +67,13 @@ def test_exported_closure_carries_its_provenance(tiny):
     # toward free sifting (docs/design.md section 2)
     assert clo.free_sifting_edge == pytest.approx(ds.column("size_ratio")[train].min())
     assert CuiClosure(out / "models" / "cui_parameters.json").free_sifting_edge == clo.free_sifting_edge
-    # the surface acceptance exponent travels with the model
+    # the surface acceptance exponent travels with the model: the one the replay of the training runs
+    # chose (analysis.replay.select_acceptance_exponent), the smallest mean worst pulse of its scan
     assert clo.surface_acceptance_exponent == pytest.approx(card["training"]["surface_acceptance_exponent"])
+    sel = card["training"]["acceptance_exponent_selection"]
+    assert sel["selected"] == pytest.approx(clo.surface_acceptance_exponent) and sel["runs"] >= 1
+    assert min(e["worst_pulse"] for e in sel["scan"]) == next(e["worst_pulse"] for e in sel["scan"]
+                                                            if e["kappa"] == sel["selected"])
     mid = {n: 0.5 * sum(clo.valid_ranges[n]) for n in ds.input_names}
     mid.update(size_ratio=ds.column("size_ratio")[train].min(), gravel_gsd_sigma=1.0, fine_gsd_sigma=1.0)
     res = clo.evaluate(**dict(mid, beta_surface=0.0, beta_subsurface=0.0))

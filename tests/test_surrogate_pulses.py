@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from bedsorting.analysis.replay import bed_spread, bed_spread_table, load_pulse_run, replay
+from bedsorting.analysis.replay import (bed_spread, bed_spread_table, load_pulse_run, replay,
+                                       select_acceptance_exponent)
 from bedsorting.experiments.config import load_config
 from bedsorting.surrogate import torch_physics
 from bedsorting.surrogate.cui_net import CuiNet
@@ -119,25 +120,33 @@ def test_pulse_fit_recovers_the_splits_of_a_known_closure(tmp_path):
     assert metrics["split"]["max"] < 0.1, metrics
 
 
-def test_replay_of_a_run_the_component_made_is_exact(tmp_path):
-    """A 'DEM' run whose pulses are the component's own split replays with no error: the
-    mapping (volumes -> beta, layer thicknesses, materials) loses nothing."""
+def component_changes(closure, ratio, pulses, volume=6e-7):
+    """The per-pulse ``(surface, subsurface, top)`` volumes (m^3) of a one-node component with
+    ``closure`` fed ``pulses`` pulses of ``volume`` over the column's area: a 'DEM' run the
+    component made."""
     from landlab import RasterModelGrid
 
     from bedsorting.components import FineSedimentInfiltrator
 
     grid = RasterModelGrid((3, 3), xy_spacing=1.0)
     supply = grid.add_zeros("fine_sediment__supply_flux", at="node")
-    model = FineSedimentInfiltrator(grid, gravel_diameter=D, fine_diameter=0.2 * D, gravel_porosity=P_G,
-                                    fine_porosity=P_F, closure="cui", out_of_range="clip")
+    model = FineSedimentInfiltrator(grid, gravel_diameter=D, fine_diameter=ratio * D, gravel_porosity=P_G,
+                                    fine_porosity=P_F, closure=closure, out_of_range="clip")
     node, at = grid.core_nodes[0], grid.at_node
     changes = []
-    for _ in range(12):
-        supply[node] = 6e-7 / AREA
+    for _ in range(pulses):
+        supply[node] = volume / AREA
         model.run_one_step(1.0)
         changes.append(tuple(at[f][node] * AREA for f in ("fine_sediment__surface_trapping_flux",
                                                           "fine_sediment__subsurface_trapping_flux",
                                                           "fine_sediment__excess_flux")))
+    return changes
+
+
+def test_replay_of_a_run_the_component_made_is_exact(tmp_path):
+    """A 'DEM' run whose pulses are the component's own split replays with no error: the
+    mapping (volumes -> beta, layer thicknesses, materials) loses nothing."""
+    changes = component_changes("cui", 0.2, 12)
     result = replay(write_run(tmp_path / "made", 0.2, changes), closure="cui", fine_porosity=P_F,
                     out_of_range="clip")
     assert result.pulse_errors().max() < 1e-9
@@ -208,3 +217,23 @@ def test_bed_spread_compares_runs_of_the_same_grains_on_other_beds_only(tmp_path
     assert s.summary()["worst_pulse"] == {"min": pytest.approx(0.2), "median": pytest.approx(0.3),
                                           "max": pytest.approx(0.4)}
     assert "0.200/0.300/0.400" in bed_spread_table(spreads)
+
+
+def test_replay_selects_the_acceptance_exponent_that_made_the_runs(tmp_path):
+    """Runs the component made with kappa = 3 (d/D 0.2 and 0.3, fed past the surface's capacity):
+    started from kappa = 8, the replay's selection returns 3, where every pulse replays exactly,
+    and leaves the closure it was given unchanged."""
+    import copy
+
+    from bedsorting.closure import load_closure
+
+    made = copy.copy(load_closure("cui"))
+    made.surface_acceptance_exponent = 3.0
+    folders = [write_run(tmp_path / f"r{ratio}", ratio, component_changes(made, ratio, 16)) for ratio in (0.2, 0.3)]
+    start = copy.copy(made)
+    start.surface_acceptance_exponent = 8.0
+    sel = select_acceptance_exponent(start, folders, fine_porosity=P_F)
+    assert sel["fitted"] == 8.0 and sel["selected"] == 3.0 and sel["runs"] == 2
+    assert start.surface_acceptance_exponent == 8.0
+    scan = {e["kappa"]: e for e in sel["scan"]}
+    assert scan[3.0]["worst_pulse"] < 1e-9 and scan[8.0]["worst_pulse"] > 0.02       # kappa matters here

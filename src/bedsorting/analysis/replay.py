@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["PARTS", "PulseRun", "load_pulse_run", "ReplayResult", "replay", "replay_figure", "replay_table",
-           "BedSpread", "bed_spread", "bed_spread_table"]
+           "BedSpread", "bed_spread", "bed_spread_table", "ACCEPTANCE_EXPONENTS", "select_acceptance_exponent"]
 
 #: the parts of the split compared, in this order
 PARTS = ("surface", "subsurface", "top")
@@ -387,3 +387,48 @@ def bed_spread_table(spreads: list[BedSpread]) -> str:
             row.append(f"{v.min():.3f}/{np.median(v):.3f}/{v.max():.3f}")
         lines.append(row[0] + "   " + "          ".join(row[1:2]) + "   " + "  ".join(row[2:]))
     return "\n".join(lines)
+
+
+#: The candidates of :func:`select_acceptance_exponent` (besides the closure's own value)
+ACCEPTANCE_EXPONENTS = (2.0, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0, 8.0, 11.0, 16.0)
+
+#: The rule of :func:`select_acceptance_exponent`, as the model card states it
+ACCEPTANCE_RULE = ("kappa of the surface acceptance 1 - x_a^kappa chosen by the free-running replay "
+                   "(bedsorting replay) of the training runs: the candidate with the smallest mean over the runs "
+                   "of each run's largest per-pulse error; ties go to the value nearest the fitted one")
+
+
+def select_acceptance_exponent(closure, runs, candidates=ACCEPTANCE_EXPONENTS, out_of_range: str = "clip",
+                               fine_porosity: float | None = None) -> dict:
+    """The surface acceptance exponent ``kappa`` (:func:`bedsorting.closure.physics.surface_acceptance`)
+    under which ``closure`` replays ``runs`` best (:data:`ACCEPTANCE_RULE`).
+
+    A pulse fit sets ``kappa`` teacher-forced: every pulse starts from the DEM's state, and where a
+    bed holds more than the closure's ``beta_sat`` the state lies past saturation and the fit sees
+    only a full surface; the replay runs on the model's own state, as the component does.  The
+    closure itself is not changed (each candidate is tried on a copy).  ``out_of_range`` and
+    ``fine_porosity`` as :func:`replay`.
+
+    Returns ``{"fitted", "selected", "rule", "runs", "scan"}``, ``scan`` one entry per candidate:
+    the mean over the runs of the largest and of the mean per-pulse error, of the final split error
+    and of the ``beta`` error.
+    """
+    import copy
+
+    runs = [r if isinstance(r, PulseRun) else load_pulse_run(r) for r in runs]
+    if not runs:
+        raise ValueError("select_acceptance_exponent: no runs to replay")
+    fitted = float(closure.surface_acceptance_exponent)
+    trial = copy.copy(closure)
+    scan = []
+    for kappa in sorted({float(c) for c in candidates} | {fitted}):
+        trial.surface_acceptance_exponent = kappa
+        results = [replay(r, closure=trial, fine_porosity=fine_porosity, out_of_range=out_of_range) for r in runs]
+        errors = [res.pulse_errors() for res in results]
+        scan.append({"kappa": kappa, "worst_pulse": float(np.mean([e.max() for e in errors])),
+                     "mean_pulse": float(np.mean([e.mean() for e in errors])),
+                     "final_split": float(np.mean([res.summary()["final_split_error"] for res in results])),
+                     "beta": float(np.mean([res.summary()["beta_error"] for res in results]))})
+    near = (lambda k: abs(math.log(k / fitted))) if math.isfinite(fitted) else (lambda k: -k)
+    best = min(scan, key=lambda e: (round(e["worst_pulse"], 12), near(e["kappa"])))
+    return {"fitted": fitted, "selected": best["kappa"], "rule": ACCEPTANCE_RULE, "runs": len(runs), "scan": scan}

@@ -83,6 +83,7 @@ def write_model_card(folder, onnx_path, preset, data: dict, training: dict, ort_
                      "validation_runs": net["info"]["validation_runs"],
                      "why_optimizer": WHY_OPTIMIZER.get(net["training"]["optimizer"], ""),
                      **{k: net["info"].get(k) for k in CONSTANT_KEYS},
+                     "acceptance_exponent_selection": net.get("acceptance_exponent_selection"),
                      "feature_bounds": net["info"].get("feature_bounds")},
         "valid_ranges": training["valid_ranges"],
         "valid_ranges_rule": training.get("valid_ranges_rule", ""),
@@ -119,7 +120,17 @@ def write_model_card(folder, onnx_path, preset, data: dict, training: dict, ort_
     md += [f"| {k} | {v[0]:.4g} | {v[1]:.4g} |" for k, v in training["valid_ranges"].items()]
     md += ["", f"Rule: {training.get('valid_ranges_rule', '')}. Measured in the training runs: "
            + ", ".join(f"{k} [{v[0]:.4g}, {v[1]:.4g}]" for k, v in training.get("measured_ranges", {}).items()) + ".",
-           "", "Outside these ranges `OnnxClosure` raises unless `out_of_range=\"clip\"`.", "",
+           "", "Outside these ranges `OnnxClosure` raises unless `out_of_range=\"clip\"`.", ""]
+    sel = net.get("acceptance_exponent_selection")
+    if sel:
+        md += ["## Surface acceptance exponent", "",
+               f"`kappa` = {sel['selected']:g} (the pulse fit's {sel['fitted']:.3g}): {sel['rule']}; "
+               f"{sel['runs']} training runs.", "", "| kappa | mean worst pulse | mean pulse | final split | beta |",
+               "|---|---|---|---|---|"]
+        md += [f"| {e['kappa']:.3g} | {e['worst_pulse']:.3f} | {e['mean_pulse']:.3f} | {e['final_split']:.3f} | "
+               f"{e['beta']:.3f} |" for e in sel["scan"]]
+        md += [""]
+    md += [
            "## Infinity", "", INF_NOTE, "", metrics_text(training)]
     md_path = folder / "model_card.md"
     atomic_write_text(md_path, "\n".join(md) + "\n")

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -248,9 +249,27 @@ def train_models(ctx: PipelineContext, inputs: dict) -> StageResult:
 
 # ----------------------------------------------------------------------------- export
 def _export_settings(ctx: PipelineContext) -> dict:
+    from bedsorting.analysis.replay import ACCEPTANCE_EXPONENTS, ACCEPTANCE_RULE
     from bedsorting.surrogate.export import OPSET
 
-    return {"opset": OPSET, "preset": ctx.preset.name, "description": ctx.preset.description}
+    return {"opset": OPSET, "preset": ctx.preset.name, "description": ctx.preset.description,
+            "acceptance_exponents": list(ACCEPTANCE_EXPONENTS), "acceptance_rule": ACCEPTANCE_RULE}
+
+
+def _training_pulse_runs(ctx: PipelineContext, inputs: dict, closure) -> list:
+    """The training runs of the closure data set that are pulse runs and have stopped (one per
+    name: a run in two sweeps counts once), as :class:`~bedsorting.analysis.replay.PulseRun`."""
+    from bedsorting.analysis.replay import load_pulse_run
+
+    names = set(closure.groups[~closure.is_test].astype(str))
+    folders = {}
+    for fs in inputs["dem"]["info"]["runs"].values():
+        for f in fs:
+            path = ctx.path(f, "stage record dem")
+            if path.name in names and (path / "pulses.json").is_file():
+                folders.setdefault(path.name, path)
+    runs = [load_pulse_run(f) for _, f in sorted(folders.items())]
+    return [r for r in runs if r.stop_reason is not None]
 
 
 def export_closure(ctx: PipelineContext, inputs: dict) -> StageResult:
@@ -271,11 +290,28 @@ def export_closure(ctx: PipelineContext, inputs: dict) -> StageResult:
                     "cui_fitted_held_out_runs": metrics["cui_fitted"], "held_out_runs": metrics["test_runs"]}
     run = training["closure_net"]["training"]
     # no wall time in the model file (it is in the card): the same training gives the same bytes
-    meta = closure_metadata(training["valid_ranges"], data["sha256"]["closure.csv"], data["dem_config_hash"],
-                            test_metrics, {"optimizer": run["optimizer"], "threads": run["threads"],
-                                           "pipeline_preset": ctx.preset.name},
-                            training["closure_net"]["info"])
-    onnx_path = export_closure_onnx(net, folder / "closure.onnx", meta)
+    def metadata(info):
+        return closure_metadata(training["valid_ranges"], data["sha256"]["closure.csv"], data["dem_config_hash"],
+                                test_metrics, {"optimizer": run["optimizer"], "threads": run["threads"],
+                                               "pipeline_preset": ctx.preset.name}, info)
+
+    onnx_path = export_closure_onnx(net, folder / "closure.onnx", metadata(training["closure_net"]["info"]))
+    # kappa by the free-running replay of the training runs (analysis.replay.select_acceptance_exponent):
+    # the pulse fit sets it teacher-forced, on the DEM's state, which lies past the closure's
+    # beta_sat wherever a bed holds more than the mean
+    selection = None
+    pulse_runs = _training_pulse_runs(ctx, inputs, closure)
+    if pulse_runs and math.isfinite(training["closure_net"]["info"].get("surface_acceptance_exponent") or math.inf):
+        from bedsorting.analysis.replay import select_acceptance_exponent
+
+        selection = select_acceptance_exponent(OnnxClosure(onnx_path), pulse_runs)
+        ctx.echo(f"stage export: surface acceptance exponent {selection['selected']:g} (fitted "
+                 f"{selection['fitted']:.3g}) by the replay of {selection['runs']} training runs: mean worst pulse "
+                 + ", ".join(f"{e['kappa']:.3g}: {e['worst_pulse']:.3f}" for e in selection["scan"]))
+        info = {**training["closure_net"]["info"], "surface_acceptance_exponent": selection["selected"]}
+        training = {**training, "closure_net": {**training["closure_net"], "info": info,
+                                                "acceptance_exponent_selection": selection}}
+        onnx_path = export_closure_onnx(net, folder / "closure.onnx", metadata(info))
     columns = {n: closure.column(n) for n in INPUT_NAMES}
     test_inputs = {n: v[closure.is_test] if closure.is_test.any() else v for n, v in columns.items()}
     check = compare_with_torch(net, onnx_path, test_inputs)
@@ -288,7 +324,7 @@ def export_closure(ctx: PipelineContext, inputs: dict) -> StageResult:
                             ort_check=check, pipeline_wall=wall, dataset_sidecar=ctx.out / "datasets" / "closure.json")
     ctx.echo(f"stage export: {onnx_path} (onnxruntime vs torch max rel. deviation {check['max_rel']:.2e} "
              f"on {check['rows']} rows)")
-    return StageResult([onnx_path] + card, {"ort_check": check})
+    return StageResult([onnx_path] + card, {"ort_check": check, "acceptance_exponent_selection": selection})
 
 
 # ----------------------------------------------------------------------------- report
