@@ -132,8 +132,9 @@ def _run(args) -> int:
             return code
     try:
         result = run(cfg, out, progress=False if args.no_progress else None)
-    except KeyboardInterrupt:
-        return 130          # the runner has logged where the run stands and how to resume it
+    except KeyboardInterrupt as exc:
+        # the runner has logged where the run stands and how to resume it; 128 + the signal
+        return 128 + getattr(exc, "signum", 2)
     m = result.manifest
     c = m.get("counts", {})
     print(f"{result.folder.path}: {m['status']} ({m.get('stop_reason')}); {len(m['snapshots'])} snapshots; "

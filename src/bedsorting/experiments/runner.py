@@ -35,6 +35,12 @@ Stepping: the feeding run advances in chunks of ``round(fines.feed_interval / dt
 fines are inserted, lost fines removed and stop criteria evaluated at chunk boundaries;
 snapshots and checkpoints are taken at the chunk boundaries nearest their intervals, so all
 decisions depend on integer step counts only (never on wall time).
+
+Stopping: Ctrl-C (SIGINT) or SIGTERM during the feeding phase ends the run at the end of the
+current chunk, after a checkpoint of that step, so the run resumes where it stopped
+(:class:`RunStopped`, the run's status ``interrupted``); a second signal stops at once, from
+the last checkpoint.  A run started with SIGINT ignored (a background job) keeps ignoring it;
+in a worker thread (a sweep's) the signals are left to the process.
 """
 from __future__ import annotations
 
@@ -44,6 +50,8 @@ import math
 import os
 import platform
 import re
+import signal
+import threading
 import time as _time
 import zipfile
 import zlib
@@ -59,7 +67,7 @@ from bedsorting.experiments.layers import layer_contents
 from bedsorting.io.snapshot import FINE, GRAVEL, Snapshot
 
 __all__ = ["RunFolder", "RunResult", "run", "MANIFEST_FORMAT", "FolderLockedError", "update_config_hash",
-           "mark_interrupted"]
+           "mark_interrupted", "RunStopped"]
 
 MANIFEST_FORMAT = 1
 KEEP_CHECKPOINTS = 2
@@ -651,6 +659,50 @@ def _drop_snapshots_after(folder: RunFolder, manifest: dict, step: int) -> None:
     manifest["snapshots"] = keep
 
 
+class RunStopped(KeyboardInterrupt):
+    """A run stopped by a signal at the end of a chunk, after a checkpoint (module doc);
+    ``signum`` the signal."""
+
+    def __init__(self, signum: int):
+        super().__init__(f"{signal.Signals(signum).name}: stopped at the end of a chunk, checkpoint written")
+        self.signum = signum
+
+
+class _StopAtChunkEnd:
+    """While entered (in the main thread): the first SIGINT or SIGTERM only records itself in
+    :attr:`signum`; a second raises :class:`KeyboardInterrupt` at once.  SIGINT is left alone
+    when it was ignored (a background job)."""
+
+    def __init__(self):
+        self.signum = None
+        self._previous = {}
+
+    def _handler(self, signum, frame):
+        if self.signum is not None:
+            self._restore()
+            raise KeyboardInterrupt(f"second {signal.Signals(signum).name}")
+        self.signum = signum
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                previous = signal.getsignal(sig)
+                if sig == signal.SIGINT and previous is signal.SIG_IGN:
+                    continue
+                self._previous[sig] = previous
+                signal.signal(sig, self._handler)
+        return self
+
+    def _restore(self):
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous)
+        self._previous = {}
+
+    def __exit__(self, *exc):
+        self._restore()
+        return False
+
+
 def _feed(cfg: RunConfig, folder: RunFolder, manifest: dict, bed: Snapshot, log, progress) -> None:
     """The feeding phase: start or resume, then chunks until a stop reason (module doc)."""
     feed = _FeedingRun(cfg, folder, manifest, bed, log)
@@ -808,20 +860,37 @@ class _FeedingRun:
                  f"z_s = {self.z_s:.4f} m, top {self.top:.4f} m")
         self.reason = None
         try:
-            while self.reason is None:
-                self.reason = self.step_chunk()
-                if bar is not None:
-                    step = int(self.sim.step)
-                    pulses = getattr(self.protocol, "index", None)
-                    bar.set_postfix_str(
-                        f"t={step * dt:.4g}/{self.total_steps * dt:.4g} s sim, {self.sim.n_particles} particles"
-                        + (f", {pulses} pulses" if pulses is not None else "")
-                        + f", {self.timings['particle_steps'] / max(self.wall_time(), 1e-9):.3g} particle-steps/s",
-                        refresh=False)
-                    bar.update(step - bar.n)
+            with _StopAtChunkEnd() as stop:
+                while self.reason is None:
+                    self.reason = self.step_chunk()
+                    if self.reason is None and stop.signum is not None:
+                        self._stop(stop.signum)
+                    self._show(bar)
         finally:
             if bar is not None:
                 bar.close()
+
+    def _stop(self, signum: int) -> None:
+        """End the run here, at a chunk boundary, with a checkpoint of this step (module doc)."""
+        ck = self.manifest.get("checkpoint")
+        if ck is None or ck["step"] != int(self.sim.step):
+            self.write_checkpoint()
+        self.log(f"{signal.Signals(signum).name} at t = {self.sim.time:.6g} s: checkpoint written at the end "
+                 f"of the batch")
+        raise RunStopped(signum)
+
+    def _show(self, bar) -> None:
+        """The progress bar's state after a chunk."""
+        if bar is None:
+            return
+        step, dt = int(self.sim.step), self.dt
+        pulses = getattr(self.protocol, "index", None)
+        bar.set_postfix_str(
+            f"t={step * dt:.4g}/{self.total_steps * dt:.4g} s sim, {self.sim.n_particles} particles"
+            + (f", {pulses} pulses" if pulses is not None else "")
+            + f", {self.timings['particle_steps'] / max(self.wall_time(), 1e-9):.3g} particle-steps/s",
+            refresh=False)
+        bar.update(step - bar.n)
 
     def finish(self) -> None:
         manifest = self.manifest
