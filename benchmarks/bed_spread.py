@@ -10,6 +10,11 @@ which knows the grains but not the bed they were poured into, cannot be expected
 closer than another bed of the same grains does.  ``bedsorting replay`` prints the same table for
 the runs it is given.
 
+With a pipeline folder (its ``datasets/closure.csv``) it also prints the floor of the model card's
+``log10 zeta*`` R^2: each run's measured trapping coefficients (unbounded, finite) predicted by the
+mean over the other beds of the same d/D, each interpolated in ``beta`` before the pulse, pooled
+over the runs.
+
     python benchmarks/bed_spread.py PIPELINE_OR_SWEEP_DIR
 """
 from __future__ import annotations
@@ -36,7 +41,61 @@ def main(argv=None) -> int:
                   + f"   {float(run.beta()[-1, 0]):.3f}")
     print()
     print(bed_spread_table(spreads))
+    data = args.folder / "datasets" / "closure.csv"
+    if data.is_file():
+        print()
+        for layer, (r2, rmse, rows) in zeta_floor(data).items():
+            print(f"log10 {layer}: the other beds' mean at the same beta as the prediction: R^2 {r2:.3f}, "
+                  f"RMSE {rmse:.3f} ({rows} pulses)")
     return 0
+
+
+def zeta_floor(path) -> dict:
+    """``{layer: (R^2, RMSE, rows)}`` of the module doc's prediction of ``log10 zeta*``."""
+    import re
+
+    import numpy as np
+
+    from bedsorting.surrogate.datasets import TabularDataset
+
+    ds = TabularDataset.load(path)
+    names = ds.input_names + ds.target_names
+    table = np.hstack([ds.inputs, ds.targets])
+    col = lambda n: table[:, names.index(n)]  # noqa: E731
+    groups = ds.groups.astype(str)
+    out = {}
+    for layer, bound, beta in (("zeta_surface", "zeta_surface_bound", "beta_surface"),
+                               ("zeta_subsurface", None, "beta_subsurface")):
+        z, x = col(layer), col(beta)
+        free = (col(bound) == 0) if bound else np.ones(len(z), bool)
+        runs = {}
+        for name in sorted(set(groups)):
+            m = (groups == name) & np.isfinite(z) & free & (z > 0)
+            seed = re.search(r"seed=(\d+)", name)
+            key = (round(float(col("size_ratio")[groups == name][0]), 6), seed.group(1) if seed else name)
+            runs.setdefault(key[0], {})[key[1]] = (x[m], np.log10(z[m]))
+        y_all, p_all = [], []
+        for beds in runs.values():
+            for bed, (x1, y1) in beds.items():
+                preds = []
+                for other, (x2, y2) in beds.items():
+                    if other == bed or len(x2) < 2:
+                        continue
+                    o = np.argsort(x2)
+                    p = np.interp(x1, x2[o], y2[o])
+                    p[(x1 < x2.min()) | (x1 > x2.max())] = np.nan
+                    preds.append(p)
+                if not preds:
+                    continue
+                preds = np.array(preds)
+                seen = np.isfinite(preds).any(axis=0)
+                p = np.full(len(x1), np.nan)
+                p[seen] = np.nanmean(preds[:, seen], axis=0)
+                y_all += list(y1[seen]); p_all += list(p[seen])
+        y, p = np.array(y_all), np.array(p_all)
+        r2 = 1.0 - np.sum((y - p) ** 2) / np.sum((y - y.mean()) ** 2) if len(y) > 1 else float("nan")
+        out[layer] = (float(r2), float(np.sqrt(np.mean((y - p) ** 2))) if len(y) else float("nan"), len(y))
+    return out
 
 
 if __name__ == "__main__":
