@@ -21,8 +21,9 @@ rename): a killed run leaves at worst an orphan ``.*.tmp`` file, which the next 
 removes.  Starting a run on an existing folder resumes it from its last checkpoint (the
 manifest only names a checkpoint once both of its files are complete); the folder's config
 hash must equal the new config's, otherwise the run is refused with the differing keys.  A
-resumed run continues the same trajectory: with the same thread count the result is
-bit-identical to an uninterrupted run.  The manifest names the last two checkpoints; when
+resumed run continues the same trajectory: the result is bit-identical to an uninterrupted run,
+on any thread count with our engine (its kernels sum in a fixed order), with the same ranks
+with LAMMPS.  The manifest names the last two checkpoints; when
 the newer one cannot be read the run resumes from the older one, with a warning in the log.
 
 A run folder is trusted no further than its own layout: every path read from its manifest
@@ -424,7 +425,8 @@ def _run_locked(cfg: RunConfig, folder: RunFolder, lock: FolderLock, progress, e
         log(f"resuming {folder.path} " + (f"from checkpoint at t = {ck['time']:.6g} s (step {ck['step']})"
                                            if ck else "from the start (no checkpoint yet)")
             + (f"; removed {len(orphans)} orphan temporary file(s)" if orphans else ""))
-        if manifest.get("threads") != cfg["run.threads"]:
+        if manifest.get("threads") != cfg["run.threads"] and cfg["engine.backend"] != "native":
+            # our engine gives the same bits on any thread count (dem.integrate); LAMMPS does not
             log(f"warning: run.threads = {cfg['run.threads']} differs from the first start "
                 f"({manifest.get('threads')}): the continuation will not be bit-identical")
     folder.write_manifest(manifest)
