@@ -56,6 +56,10 @@ def test_every_pulse_is_accounted_for_and_the_run_stops_when_saturated(coarse_ru
     # one snapshot per recorded pulse (plus the bed at the start), the last the end state
     assert len(result.manifest["snapshots"]) == len(pulses) + 1
     assert result.manifest["protocol"]["pulses"] == len(pulses)
+    # one log line per pulse, naming where it went
+    lines = [line for line in (result.folder.path / "run.log").read_text().splitlines() if " pulse " in line]
+    assert len(lines) == len(pulses) and "pulse 0 settled at t = " in lines[0]
+    assert f"(bed took {pulses[-1]['took']:.2f})" in lines[-1]
 
 
 def test_coarse_fines_rest_on_the_bed(coarse_run):

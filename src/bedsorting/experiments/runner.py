@@ -734,6 +734,7 @@ class _FeedingRun:
         self.protocol = make_protocol(cfg, self.feeder, bed, self.z_s, chunk_time, self.dt)
         self.timings = manifest["timings"]
         self.clock = _time.perf_counter()
+        self.record_clock = self.clock      # wall clock at the last recorded pulse (or the start)
         self.sim = None
 
     # -- set-up
@@ -841,6 +842,7 @@ class _FeedingRun:
             reason = "duration"
         if recorded:
             _write_protocol_records(self.folder, protocol)
+            self._log_record()
         k = (step + self.chunk - 1) // self.chunk
         if reason is not None or recorded or k % self.chunks_per_snap == 0:
             self.write_snapshot()
@@ -871,6 +873,21 @@ class _FeedingRun:
         finally:
             if bar is not None:
                 bar.close()
+
+    def _log_record(self) -> None:
+        """One log line per recorded pulse: where it went, the layers' beta, its wall time."""
+        records = getattr(self.protocol, "records", None)
+        if not records:
+            return
+        r = records[-1]
+        fed = r["fed_volume"]
+        parts = ", ".join(f"{k} {v / fed:.2f}" for k, v in r["change"].items()) if fed > 0 else "nothing fed"
+        now = _time.perf_counter()
+        self.log(f"pulse {r['index']} {'settled' if r['settled'] else 'NOT settled (max_settle_time)'} at "
+                 f"t = {r['t_end']:.4g} s: {parts} of {r['fed_count']} fines (bed took {r['took']:.2f}); beta "
+                 f"surface {r['after']['beta_surface']:.3f}, subsurface {r['after']['beta_subsurface']:.3f}; "
+                 f"{now - self.record_clock:.3g} s wall")
+        self.record_clock = now
 
     def _stop(self, signum: int) -> None:
         """End the run here, at a chunk boundary, with a checkpoint of this step (module doc)."""
