@@ -164,9 +164,10 @@ def test_killed_run_resumes_bit_identical(reference, tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_run_says_how_to_resume_and_resumes_bit_identical(reference, tmp_path, sig):
-    """Ctrl-C (SIGINT) or SIGTERM: the run stops at the end of the chunk with a checkpoint of that
-    step (later than the one seen when the signal was sent), exit status 128 + the signal without
-    a traceback, status 'interrupted', the log names the checkpoint and the command that resumes
+    """Ctrl-C (SIGINT) or SIGTERM: the run stops at the end of the chunk with a checkpoint of the
+    step it stopped at (not earlier than the one seen when the signal was sent; the same one when
+    the signal came right after it was written), exit status 128 + the signal without a
+    traceback, status 'interrupted', the log names the checkpoint and the command that resumes
     it; the resumed run ends as the uninterrupted one."""
     cfg, ref = reference
     proc, err, out, interrupted_at = _signal_once_checkpointed(cfg, tmp_path, "interrupted", sig)
@@ -175,9 +176,10 @@ def test_interrupted_run_says_how_to_resume_and_resumes_bit_identical(reference,
     assert proc.returncode == 128 + sig and "Traceback" not in err
     manifest = json.loads(manifest_path.read_text())
     assert manifest["status"] == "interrupted"
-    assert manifest["checkpoint"]["time"] > interrupted_at
+    stopped_at = manifest["checkpoint"]["time"]
+    assert stopped_at >= interrupted_at
     log = (out / "run.log").read_text()
-    assert f"{signal.Signals(sig).name} at t = " in log and "checkpoint written at the end of the batch" in log
+    assert f"{signal.Signals(sig).name} at t = {stopped_at:.6g} s: checkpoint written at the end of the batch" in log
     assert "interrupted; resumes from its checkpoint at t = " in log and f"bedsorting dem run {out}" in log
     resumed = run(cfg, out, echo=None)
     assert resumed.status == "completed" and resumed.manifest["resumes"] == 1
