@@ -17,7 +17,8 @@ from bedsorting.surrogate import torch_physics
 from bedsorting.surrogate.cui_net import CuiNet
 from bedsorting.surrogate.pulse_data import PulseDataSettings, build_pulse_dataset, pulse_rows
 from bedsorting.surrogate.pulse_training import (PulseFitSettings, _batch, entry_edges, fit_pulse_closure,
-                                                 predict_split, pulse_metrics, validation_runs)
+                                                 fix_acceptance_exponent, predict_split, pulse_metrics,
+                                                 validation_runs)
 from bedsorting.surrogate.training import TrainingSettings
 
 D, AREA, P_G, P_F = 0.01, 0.0016, 0.4, 0.4
@@ -237,3 +238,22 @@ def test_replay_selects_the_acceptance_exponent_that_made_the_runs(tmp_path):
     assert start.surface_acceptance_exponent == 8.0
     scan = {e["kappa"]: e for e in sel["scan"]}
     assert scan[3.0]["worst_pulse"] < 1e-9 and scan[8.0]["worst_pulse"] > 0.02       # kappa matters here
+
+
+def test_a_fixed_acceptance_exponent_stays_through_the_fit(tmp_path):
+    """closure_fit.acceptance_exponent: the fit moves the coefficient functions, not kappa; 0 leaves
+    kappa to the fit; below 1 is refused."""
+    torch.set_default_dtype(torch.float64)
+    try:
+        law = CuiNet(reference_size_ratio=0.2, sigma_exponents=(0.0, 0.0))
+        ds = build_pulse_dataset(_synthetic_runs(tmp_path, law, [0.15, 0.3], n_pulses=8),
+                                 PulseDataSettings(fine_porosity=P_F))
+        quick = TrainingSettings(optimizer="adam", learning_rate=0.05, max_steps=30, patience=30, weight_decay=0.0)
+        fixed, _ = fit_pulse_closure(ds, PulseFitSettings(hidden=(4,), validation_every=0, acceptance_exponent=3.5), quick)
+        free, _ = fit_pulse_closure(ds, PulseFitSettings(hidden=(4,), validation_every=0), quick)
+        with pytest.raises(ValueError, match="acceptance_exponent"):
+            fix_acceptance_exponent(free, 0.5)
+    finally:
+        torch.set_default_dtype(torch.float32)
+    assert float(fixed.acceptance_exponent.detach()) == pytest.approx(3.5, rel=1e-12)
+    assert float(free.acceptance_exponent.detach()) != pytest.approx(3.0, rel=1e-6)     # 3: the initial value, moved

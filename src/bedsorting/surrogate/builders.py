@@ -231,6 +231,9 @@ PULSE_FIT_KEYS = (
     _k("closure_fit", "no_entry_gate", bool, True, "Scale the surface's passage to none between the largest throat "
        "ratio at which a training run put fines below the surface and the smallest above it (entry_edge, "
        "no_entry_edge; docs/design.md section 2)."),
+    _k("closure_fit", "acceptance_exponent", float, 0.0, "kappa of the surface acceptance 1 - x_a^kappa held fixed "
+       "in the fit (>= 1); 0: fitted with the coefficient functions. Either way the export stage chooses it again "
+       "by replaying the training runs (docs/closure-data.md).", lo=0.0),
 )
 
 

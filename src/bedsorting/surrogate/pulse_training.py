@@ -26,6 +26,7 @@ RMSE of ``beta_sat`` on saturated end states, the mean and largest split error.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -36,11 +37,11 @@ from bedsorting.surrogate import torch_physics
 from bedsorting.surrogate.datasets import TabularDataset
 from bedsorting.surrogate.metrics import regression_metrics
 from bedsorting.closure.physics import throat_ratio
-from bedsorting.surrogate.networks import ClosureNet, closure_features_numpy, standardisation
+from bedsorting.surrogate.networks import ClosureNet, _softplus_inverse, closure_features_numpy, standardisation
 from bedsorting.surrogate.training import TrainingSettings, deterministic, train
 
 __all__ = ["PulseFitSettings", "fit_pulse_closure", "fit_pulse_cui", "default_pulse_training", "make_loss", "predict_split", "pulse_metrics", "validation_runs", "entry_edges",
-           "entry_edge_keys", "set_entry_edges"]
+           "entry_edge_keys", "set_entry_edges", "fix_acceptance_exponent"]
 
 PULSE_FEATURES = ("throat_ratio", "gravel_gsd_sigma", "fine_gsd_sigma")
 
@@ -58,6 +59,7 @@ class PulseFitSettings:
     x_cap: float = 0.995
     validation_every: int = 5
     no_entry_gate: bool = True
+    acceptance_exponent: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -198,6 +200,18 @@ def default_pulse_training() -> TrainingSettings:
     return TrainingSettings(optimizer="adam", learning_rate=0.01, max_steps=3000, patience=300, weight_decay=1e-4)
 
 
+def fix_acceptance_exponent(model, kappa: float) -> None:
+    """Hold the model's surface acceptance exponent at ``kappa`` (>= 1) through the fit
+    (``closure_fit.acceptance_exponent``); 0: leave it to the fit."""
+    if kappa == 0.0:
+        return
+    if not (math.isfinite(kappa) and kappa >= 1.0):
+        raise ValueError(f"closure_fit.acceptance_exponent {kappa!r} is invalid; valid: >= 1, or 0 (fitted)")
+    with torch.no_grad():
+        model.acceptance_raw.copy_(torch.tensor(_softplus_inverse(kappa - 1.0)))
+    model.acceptance_raw.requires_grad_(False)
+
+
 def _split_rows(dataset: TabularDataset, settings: PulseFitSettings):
     val = validation_runs(dataset, settings.validation_every)
     fit_rows = np.flatnonzero(~dataset.is_test & ~val)
@@ -223,6 +237,7 @@ def fit_pulse_closure(dataset: TabularDataset, settings: PulseFitSettings | None
                            features=settings.features)
     model.set_feature_bounds(feats.min(axis=0), feats.max(axis=0))
     model.entry_edges = entry_edges(dataset) if settings.no_entry_gate else (0.0, 0.0)
+    fix_acceptance_exponent(model, settings.acceptance_exponent)
     result = train(model, make_loss(settings), _batch(dataset, fit_rows), _batch(dataset, val_rows), training)
     return model, result
 
@@ -241,6 +256,7 @@ def fit_pulse_cui(dataset: TabularDataset, settings: PulseFitSettings | None = N
     with deterministic(training.seed, training.threads):
         model = CuiNet(reference_size_ratio=0.2, bounds=bounds)
     model.entry_edges = entry_edges(dataset) if settings.no_entry_gate else (0.0, 0.0)
+    fix_acceptance_exponent(model, settings.acceptance_exponent)
     result = train(model, make_loss(settings), _batch(dataset, fit_rows), _batch(dataset, val_rows),
                    TrainingSettings(**{**training.to_dict(), "weight_decay": 0.0}))
     return model, result
