@@ -29,11 +29,12 @@ GEOMETRY = {"area": AREA, "bed_surface_z": 0.07, "edges": [0.0, 0.05, 0.07, 0.07
             "pore_volume": AREA * 0.07 * P_G, "floor_z": 0.0, "below_gravel_volume": 0.0}
 
 
-def write_run(folder, size_ratio, changes, fed_count=200, stop_reason="saturation", bed=None):
+def write_run(folder, size_ratio, changes, fed_count=200, stop_reason="saturation", bed=None, overrides=None):
     """A pulse run folder: config.toml, manifest.json and pulses.json with the given per-pulse
-    region changes ``(surface, subsurface, top)`` in m^3 (``bed``: the bed file's hash)."""
+    region changes ``(surface, subsurface, top)`` in m^3 (``bed``: the bed file's hash;
+    ``overrides``: more config keys)."""
     folder.mkdir(parents=True)
-    cfg = load_config("closure-saturation", {"fines.size_ratio": size_ratio})
+    cfg = load_config("closure-saturation", {"fines.size_ratio": size_ratio, **(overrides or {})})
     (folder / "config.toml").write_text(cfg.to_toml())
     manifest = {"stop_reason": stop_reason, "bed_surface_z": 0.07}
     if bed is not None:
@@ -195,15 +196,17 @@ def test_validation_every_zero_fits_every_training_run_and_one_is_refused(tmp_pa
 
 def test_bed_spread_compares_runs_of_the_same_grains_on_other_beds_only(tmp_path):
     """The replay's figures between DEM runs of one d/D on different beds, by hand: pairs of runs on
-    one bed are skipped, a ratio with one run has no spread, nor a run that has not stopped;
-    per-pulse differences over the pulses both runs have."""
+    one bed are skipped, the same run in two folders counts once, a ratio with one run has no
+    spread, nor a run that has not stopped; per-pulse differences over the pulses both runs have."""
     v = 1e-6
     a = write_run(tmp_path / "a", 0.3, [(v, 0.0, 0.0), (0.5 * v, 0.0, 0.5 * v)], bed="bed-1")
     b = write_run(tmp_path / "b", 0.3, [(0.8 * v, 0.2 * v, 0.0), (0.1 * v, 0.0, 0.9 * v), (0.0, 0.0, v)], bed="bed-2")
-    c = write_run(tmp_path / "c", 0.3, [(0.6 * v, 0.4 * v, 0.0)], bed="bed-1")      # a's bed: no pair with a
+    # a's bed, another configuration: no pair with a
+    c = write_run(tmp_path / "c", 0.3, [(0.6 * v, 0.4 * v, 0.0)], bed="bed-1", overrides={"engine.sleep": True})
     alone = write_run(tmp_path / "d", 0.2, [(v, 0.0, 0.0)], bed="bed-3")
     running = write_run(tmp_path / "e", 0.3, [(0.0, 0.0, v)], bed="bed-4", stop_reason=None)   # not an end state
-    spreads = bed_spread([a, b, c, alone, running])
+    again = write_run(tmp_path / "a-in-another-sweep", 0.3, [(v, 0.0, 0.0), (0.5 * v, 0.0, 0.5 * v)], bed="bed-1")
+    spreads = bed_spread([a, b, c, alone, running, again])
     assert len(spreads) == 1
     s = spreads[0]
     assert s.material["size_ratio"] == pytest.approx(0.3) and len(s.runs) == 3
@@ -257,3 +260,16 @@ def test_a_fixed_acceptance_exponent_stays_through_the_fit(tmp_path):
         torch.set_default_dtype(torch.float32)
     assert float(fixed.acceptance_exponent.detach()) == pytest.approx(3.5, rel=1e-12)
     assert float(free.acceptance_exponent.detach()) != pytest.approx(3.0, rel=1e-6)     # 3: the initial value, moved
+
+
+def test_the_report_shows_the_bed_to_bed_floor():
+    """The pipeline report's metrics.md carries the bed-to-bed floor (surrogate.report.metrics_text)."""
+    from bedsorting.surrogate.report import metrics_text
+
+    stats = {"min": 0.1, "median": 0.2, "max": 0.3}
+    training = {"closure_metrics": {"test_runs": [], "closure_net": {}, "cui_fitted": {}}, "sections": {},
+                "bed_spread": [{"size_ratio": 0.3, "gravel_gsd_sigma": 1.0, "fine_gsd_sigma": 1.0, "pairs": 6,
+                                "worst_pulse": stats, "final_split": stats, "beta": stats}]}
+    text = metrics_text(training)
+    assert "## The floor of these figures" in text
+    assert "| 0.3 | 1 | 1 | 6 | 0.100 / 0.200 / 0.300 | 0.100 / 0.200 / 0.300 | 0.100 / 0.200 / 0.300 |" in text

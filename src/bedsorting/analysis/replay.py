@@ -342,7 +342,8 @@ def _grains(run: PulseRun) -> tuple:
 def bed_spread(runs) -> list[BedSpread]:
     """For every group of runs of the same grains (``d/D`` and both sigmas by mass) on two or
     more beds, the replay's figures between each pair of runs on different beds (module doc;
-    two runs on one bed, e.g. the same configuration in two sweeps, are not a pair): the largest per-pulse
+    two runs on one bed are not a pair, and the same run in two folders, e.g. of two sweeps, counts
+    once): the largest per-pulse
     difference of the three parts over the pulses both runs have, the largest difference of
     the cumulative split (each run's own pulses), and of the layers' ``beta`` at the end.
     ``runs``: :class:`PulseRun` objects or run folders; those that have not stopped (no
@@ -351,7 +352,12 @@ def bed_spread(runs) -> list[BedSpread]:
     runs = [r if isinstance(r, PulseRun) else load_pulse_run(r) for r in runs]
     runs = [r for r in runs if r.stop_reason is not None]
     groups: dict[tuple, list[PulseRun]] = {}
+    seen = set()
     for r in runs:
+        same = (r.bed, getattr(r.config, "hash", None))
+        if r.bed is not None and same in seen:
+            continue                                # one run in two folders (two sweeps) counts once
+        seen.add(same)
         groups.setdefault(_grains(r), []).append(r)
     out = []
     for key in sorted(groups):

@@ -126,8 +126,9 @@ SCHEMA: tuple[Key, ...] = (
     _k("run.notes", str, "", "", "Free text: how a preset was scaled, what the paper reports, cost here.",
        hashed=False),
     _k("run.seed", int, 1, "", "Seed of the fine-insertion random stream (numpy PCG64).", lo=0),
-    _k("run.threads", int, 0, "", "Numba threads of the DEM (0: numba's default). Results are "
-       "bit-identical only for the same thread count.", lo=0, hashed=False),
+    _k("run.threads", int, 0, "", "Numba threads of the DEM (0: numba's default). Our engine gives the "
+       "same bits on any thread count (its sums run in a fixed order); LAMMPS only on the same ranks.",
+       lo=0, hashed=False),
     _k("run.progress", bool, True, "", "Show a tqdm progress bar (always off when the CI environment "
        "variable is set).", hashed=False),
     # -- domain

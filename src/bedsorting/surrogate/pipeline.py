@@ -337,6 +337,13 @@ def write_report(ctx: PipelineContext, inputs: dict) -> StageResult:
     replays, files = _replay_held_out(ctx, inputs, out / "report")
     if replays:
         training = {**training, "replay": replays}
+    from bedsorting.analysis.replay import bed_spread
+    from bedsorting.surrogate.datasets import TabularDataset
+
+    spreads = bed_spread(_training_pulse_runs(ctx, inputs, TabularDataset.load(out / "datasets" / "closure.csv")))
+    if spreads:   # the floor of the replay figures: the training runs' grains on other beds
+        training = {**training, "bed_spread": [{k: v for k, v in s.summary().items() if k != "runs"}
+                                               for s in spreads]}
     return StageResult(files + report.write_report(out / "report", training, out / "datasets",
                                                    out / "models" / "sections", out / "export" / "closure.onnx",
                                                    out / "models" / "cui_parameters.json"))

@@ -43,6 +43,16 @@ def metrics_text(training: dict) -> str:
         lines += [f"| {r['name']} | {r['closure']} | {r['final_split_error']:.3f} | {r['beta_error']:.3f} | "
                   f"{r['worst_pulse_error']:.3f} |" for r in replay]
         lines.append("")
+    spread = training.get("bed_spread")
+    if spread:
+        lines += ["## The floor of these figures: DEM against DEM, the same grains on other beds", "",
+                  "Training runs of one d/D on different beds, one taken as the model of the other (pulses paired "
+                  "by index; analysis.replay.bed_spread): min / median / max over the pairs.", "",
+                  "| d/D | sigma_g | sigma_f | pairs | worst pulse | final split | beta |", "|---|---|---|---|---|---|---|"]
+        fmt = lambda e: f"{e['min']:.3f} / {e['median']:.3f} / {e['max']:.3f}"  # noqa: E731
+        lines += [f"| {e['size_ratio']:g} | {e['gravel_gsd_sigma']:g} | {e['fine_gsd_sigma']:g} | {e['pairs']} | "
+                  f"{fmt(e['worst_pulse'])} | {fmt(e['final_split'])} | {fmt(e['beta'])} |" for e in spread]
+        lines.append("")
     return "\n".join(lines)
 
 
