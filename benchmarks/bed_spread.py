@@ -36,8 +36,7 @@ def main(argv=None) -> int:
         print(f"d/D {s.material['size_ratio']:g} (sigma_g {s.material['gravel_gsd_sigma']:g}, "
               f"sigma_f {s.material['fine_gsd_sigma']:g}):")
         for run in (r for r in runs if r.path in s.runs):
-            split = run.parts.sum(axis=0) / run.fed.sum()
-            print(f"  {run.path.name:<40} " + "/".join(f"{v:.2f}" for v in split)
+            print(f"  {run.path.name:<40} " + "/".join(f"{v:.2f}" for v in run.split)
                   + f"   {float(run.beta()[-1, 0]):.3f}")
     print()
     print(bed_spread_table(spreads))
@@ -59,9 +58,7 @@ def zeta_floor(path) -> dict:
     from bedsorting.surrogate.datasets import TabularDataset
 
     ds = TabularDataset.load(path)
-    names = ds.input_names + ds.target_names
-    table = np.hstack([ds.inputs, ds.targets])
-    col = lambda n: table[:, names.index(n)]  # noqa: E731
+    col = ds.column
     groups = ds.groups.astype(str)
     out = {}
     for layer, bound, beta in (("zeta_surface", "zeta_surface_bound", "beta_surface"),

@@ -78,6 +78,11 @@ class PulseRun:
         """(n, 3) each pulse's split as fractions of its fed volume."""
         return self.parts / self.fed[:, None]
 
+    @property
+    def split(self) -> np.ndarray:
+        """(3,) the cumulative split of everything that arrived, fractions of the fed volume."""
+        return self.parts.sum(axis=0) / self.fed.sum()
+
     def material(self, fine_porosity: float | None = None) -> dict:
         """The closure's material inputs for this run's grains (docs/closure-data.md):
         ``size_ratio`` and the sigmas **by mass** (volume-weighted geometric mean and standard
@@ -196,8 +201,7 @@ class ReplayResult:
     def final_split(self) -> tuple[np.ndarray, np.ndarray]:
         """Cumulative (DEM, model) split of everything that arrived, fractions (3,) each."""
         fed = self.run.fed
-        return (self.run.parts.sum(axis=0) / fed.sum(),
-                (self.model_fractions * fed[:, None]).sum(axis=0) / fed.sum())
+        return self.run.split, (self.model_fractions * fed[:, None]).sum(axis=0) / fed.sum()
 
     def summary(self) -> dict:
         dem, model = self.final_split()
@@ -362,17 +366,18 @@ def bed_spread(runs) -> list[BedSpread]:
     out = []
     for key in sorted(groups):
         members = groups[key]
+        fractions = [m.fractions for m in members]
+        splits = [m.split for m in members]
+        betas = [m.beta()[-1] for m in members]
         pulse, final, beta = [], [], []
         for i in range(len(members)):
             for j in range(i + 1, len(members)):
-                a, b = members[i], members[j]
-                if a.bed is not None and a.bed == b.bed:
+                if members[i].bed is not None and members[i].bed == members[j].bed:
                     continue
-                n = min(len(a.fed), len(b.fed))
-                pulse.append(float(np.abs(a.fractions[:n] - b.fractions[:n]).max()))
-                split_a, split_b = (r.parts.sum(axis=0) / r.fed.sum() for r in (a, b))
-                final.append(float(np.abs(split_a - split_b).max()))
-                beta.append(float(np.abs(a.beta()[-1] - b.beta()[-1]).max()))
+                n = min(len(fractions[i]), len(fractions[j]))
+                pulse.append(float(np.abs(fractions[i][:n] - fractions[j][:n]).max()))
+                final.append(float(np.abs(splits[i] - splits[j]).max()))
+                beta.append(float(np.abs(betas[i] - betas[j]).max()))
         if not pulse:
             continue
         out.append(BedSpread(material={"size_ratio": key[0], "gravel_gsd_sigma": key[1], "fine_gsd_sigma": key[2]},
@@ -387,11 +392,10 @@ def bed_spread_table(spreads: list[BedSpread]) -> str:
              "figures", "  d/D      sigma_g sigma_f runs pairs   worst pulse min/median/max   final split     beta"]
     for s in spreads:
         m = s.material
-        row = [f"  {m['size_ratio']:<8.4g} {m['gravel_gsd_sigma']:<7.3g} {m['fine_gsd_sigma']:<7.3g} "
-               f"{len(s.runs):4d} {len(s.pulse):5d}"]
-        for v in (s.pulse, s.final_split, s.beta):
-            row.append(f"{v.min():.3f}/{np.median(v):.3f}/{v.max():.3f}")
-        lines.append(row[0] + "   " + "          ".join(row[1:2]) + "   " + "  ".join(row[2:]))
+        pulse, final, beta = (f"{v.min():.3f}/{np.median(v):.3f}/{v.max():.3f}"
+                              for v in (s.pulse, s.final_split, s.beta))
+        lines.append(f"  {m['size_ratio']:<8.4g} {m['gravel_gsd_sigma']:<7.3g} {m['fine_gsd_sigma']:<7.3g} "
+                     f"{len(s.runs):4d} {len(s.pulse):5d}   {pulse}   {final}  {beta}")
     return "\n".join(lines)
 
 
@@ -431,10 +435,11 @@ def select_acceptance_exponent(closure, runs, candidates=ACCEPTANCE_EXPONENTS, o
         trial.surface_acceptance_exponent = kappa
         results = [replay(r, closure=trial, fine_porosity=fine_porosity, out_of_range=out_of_range) for r in runs]
         errors = [res.pulse_errors() for res in results]
+        summaries = [res.summary() for res in results]
         scan.append({"kappa": kappa, "worst_pulse": float(np.mean([e.max() for e in errors])),
                      "mean_pulse": float(np.mean([e.mean() for e in errors])),
-                     "final_split": float(np.mean([res.summary()["final_split_error"] for res in results])),
-                     "beta": float(np.mean([res.summary()["beta_error"] for res in results]))})
+                     "final_split": float(np.mean([s["final_split_error"] for s in summaries])),
+                     "beta": float(np.mean([s["beta_error"] for s in summaries]))})
     near = (lambda k: abs(math.log(k / fitted))) if math.isfinite(fitted) else (lambda k: -k)
     best = min(scan, key=lambda e: (round(e["worst_pulse"], 12), near(e["kappa"])))
     return {"fitted": fitted, "selected": best["kappa"], "rule": ACCEPTANCE_RULE, "runs": len(runs), "scan": scan}

@@ -722,33 +722,30 @@ class Simulation:
         # spatial sort's schedule (every sort_every-th build), or when most particles moved;
         # else an update around the particles that moved (asleep and frozen ones do not)
         sort_due = (self._n_rebuilds + self._n_updates) % self._sort_every == 0 and n > 1
-        moved = None
         new_levels = self._full_rebuild or sort_due or self._levels is None   # radii or their order changed
+        moved = None
         if not (self._full_rebuild or sort_due):
             moved = np.any(self._pos != self._xref, axis=1)
             if int(moved.sum()) > n // 3:      # past ~0.4 n an update costs more than a build
                 moved = None
+        if sort_due:
+            cell = 2.0 * float(self._radius.min()) + self._skin
+            lo = self._pos.min(axis=0)
+            k = np.floor((self._pos - lo) / cell).astype(np.int64)
+            nk = k.max(axis=0) + 1
+            key = (k[:, 2] * nk[1] + k[:, 1]) * nk[0] + k[:, 0]
+            self._permute(np.argsort(key, kind="stable"))
+        if new_levels:                         # size classes of the (sorted) particles
+            self._levels = assign_levels(self._radius)
+        level, rmax = self._levels
         if moved is not None:
             # only some particles moved (the others sleep or are frozen): update the list
-            if self._levels is None:                       # after a checkpoint was loaded
-                self._levels = assign_levels(self._radius)
-            level, rmax = self._levels
             update = update_neighbour_list if self._threaded() else update_neighbour_list_serial
             self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries, self._t_rows = update(
                 self._pos, self._radius, self._frozen, level, rmax, float(self._skin), self._box_lo,
                 self._box_len, self._periodic, self._ids, moved, self._offsets, self._nbr, self._hist)
             self._n_updates += 1
         else:
-            if sort_due:
-                cell = 2.0 * float(self._radius.min()) + self._skin
-                lo = self._pos.min(axis=0)
-                k = np.floor((self._pos - lo) / cell).astype(np.int64)
-                nk = k.max(axis=0) + 1
-                key = (k[:, 2] * nk[1] + k[:, 1]) * nk[0] + k[:, 0]
-                self._permute(np.argsort(key, kind="stable"))
-            if new_levels:
-                self._levels = assign_levels(self._radius)
-            level, rmax = self._levels
             build = build_neighbour_list if self._threaded() else build_neighbour_list_serial
             self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries, self._t_rows = build(
                 self._pos, self._radius, self._frozen, level, rmax, float(self._skin), self._box_lo, self._box_len,

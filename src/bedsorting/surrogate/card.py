@@ -130,8 +130,7 @@ def write_model_card(folder, onnx_path, preset, data: dict, training: dict, ort_
         md += [f"| {e['kappa']:.3g} | {e['worst_pulse']:.3f} | {e['mean_pulse']:.3f} | {e['final_split']:.3f} | "
                f"{e['beta']:.3f} |" for e in sel["scan"]]
         md += [""]
-    md += [
-           "## Infinity", "", INF_NOTE, "", metrics_text(training)]
+    md += ["## Infinity", "", INF_NOTE, "", metrics_text(training)]
     md_path = folder / "model_card.md"
     atomic_write_text(md_path, "\n".join(md) + "\n")
     return [json_path, md_path]

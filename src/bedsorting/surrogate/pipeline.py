@@ -311,7 +311,8 @@ def export_closure(ctx: PipelineContext, inputs: dict) -> StageResult:
         info = {**training["closure_net"]["info"], "surface_acceptance_exponent": selection["selected"]}
         training = {**training, "closure_net": {**training["closure_net"], "info": info,
                                                 "acceptance_exponent_selection": selection}}
-        onnx_path = export_closure_onnx(net, folder / "closure.onnx", metadata(info))
+        if selection["selected"] != selection["fitted"]:      # else the file already carries it
+            onnx_path = export_closure_onnx(net, folder / "closure.onnx", metadata(info))
     columns = {n: closure.column(n) for n in INPUT_NAMES}
     test_inputs = {n: v[closure.is_test] if closure.is_test.any() else v for n, v in columns.items()}
     check = compare_with_torch(net, onnx_path, test_inputs)
