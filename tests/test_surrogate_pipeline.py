@@ -227,3 +227,35 @@ def test_shipped_model_card_matches_the_shipped_data_set():
     assert card["onnx"]["sha256"] == sha256_file(model)
     ds = TabularDataset.load(data / "default_closure_dataset.csv")  # also checks its sidecar hash
     assert ds.n_rows > 0 and (data / "default_closure_dataset.csv").stat().st_size < 1_000_000
+
+
+def test_a_pipeline_started_from_a_closure_data_set_remakes_the_closure_without_the_dem(tiny, tmp_path):
+    """``bedsorting pipeline --from-dataset CSV``: no DEM run, the data set copied as it is, the
+    same trained and exported closure as the pipeline that made the data (same rows, same
+    settings), and the same held-out replays and acceptance exponent scan (both read from the
+    data set's rows, which hold what a replay needs: tests/test_surrogate_pulses.py)."""
+    out, records, _ = tiny
+    data = load_preset("tiny").to_dict()
+    with pytest.raises(ValueError, match="sections.enabled needs the DEM run folders"):
+        run_pipeline(load_preset(data), out=tmp_path / "refused", dataset=out / "datasets" / "closure.csv",
+                     echo=lambda m: None)
+    data["sections"]["enabled"] = False
+    log = []
+    again = run_pipeline(load_preset(data), out=tmp_path / "from-data", dataset=out / "datasets" / "closure.csv",
+                         echo=log.append)
+    new = tmp_path / "from-data"
+    assert again["dem"]["outputs"] == {} and not (new / "dem").exists()
+    assert sha256_file(new / "datasets" / "closure.csv") == sha256_file(out / "datasets" / "closure.csv")
+    assert sha256_file(new / "models" / "closure_net.pt") == sha256_file(out / "models" / "closure_net.pt")
+    import onnx
+
+    # the same network in the file (its metadata names the preset: 'custom' for one made from a dict)
+    assert onnx.load(new / "export" / "closure.onnx").graph == onnx.load(out / "export" / "closure.onnx").graph
+    card, card0 = (json.loads((f / "export" / "model_card.json").read_text()) for f in (new, out))
+    assert card["training"]["acceptance_exponent_selection"] == card0["training"]["acceptance_exponent_selection"]
+    replays, replays0 = (json.loads((f / "report" / "replay_held_out.json").read_text()) for f in (new, out))
+    assert len(replays) == len(replays0) > 0
+    for a, b in zip(replays, replays0):
+        assert a["name"] == b["name"] and a["closure"] == b["closure"]
+        for key in ("final_split_error", "beta_error", "worst_pulse_error"):
+            assert a[key] == pytest.approx(b[key], rel=1e-9, abs=1e-12)

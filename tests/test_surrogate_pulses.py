@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from bedsorting.analysis.replay import (bed_spread, bed_spread_table, load_pulse_run, replay,
+from bedsorting.analysis.replay import (bed_spread, bed_spread_table, dataset_pulse_runs, load_pulse_run, replay,
                                        select_acceptance_exponent)
 from bedsorting.experiments.config import load_config
 from bedsorting.surrogate import torch_physics
@@ -154,6 +154,44 @@ def test_replay_of_a_run_the_component_made_is_exact(tmp_path):
     assert result.pulse_errors().max() < 1e-9
     assert np.allclose(result.dem_beta, result.model_beta, rtol=1e-9, atol=1e-12)
     assert result.summary()["final_split_error"] < 1e-9
+
+
+def test_a_closure_data_set_holds_what_the_replay_of_its_runs_needs(tmp_path):
+    """The runs rebuilt from a saved data set's rows (dataset_pulse_runs) replay exactly as their
+    folders do: a component-made run replays with no error from either, a run of another split
+    gives the same figures from both, and the test/train selection follows the data set's split."""
+    made = write_run(tmp_path / "made", 0.2, component_changes("cui", 0.2, 12), bed="a" * 64)
+    v = 2e-7
+    other = write_run(tmp_path / "other", 0.3, [(0.9 * v, 0.1 * v, 0.0)] * 6 + [(0.2 * v, 0.0, 0.8 * v)] * 4,
+                      bed="b" * 64)
+    ds = build_pulse_dataset([made, other], PulseDataSettings(fine_porosity=P_F), test_runs=["other"])
+    ds.save(tmp_path / "ds")
+    runs = {r.name: r for r in dataset_pulse_runs(tmp_path / "ds" / f"{ds.name}.csv")}
+    assert sorted(runs) == ["made", "other"] and runs["made"].bed == "a" * 64
+    assert [r.name for r in dataset_pulse_runs(ds, which="test")] == ["other"]
+    assert [r.name for r in dataset_pulse_runs(ds, which="train")] == ["made"]
+    assert runs["made"].material()["fine_porosity"] == P_F         # the data set's p_f, not the packing model's
+    exact = replay(runs["made"], closure="cui", out_of_range="clip")
+    assert exact.pulse_errors().max() < 1e-9 and exact.summary()["final_split_error"] < 1e-9
+    for name, folder in (("made", made), ("other", other)):
+        a = replay(folder, closure="cui", fine_porosity=P_F, out_of_range="clip")
+        b = replay(runs[name], closure="cui", out_of_range="clip")
+        assert np.allclose(a.model_fractions, b.model_fractions, rtol=1e-9, atol=1e-12)
+        assert np.allclose(a.dem_beta, b.dem_beta, rtol=1e-9, atol=1e-12)
+        assert np.allclose(a.model_beta, b.model_beta, rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match="no run 'nope'.*'all', 'train', 'test'"):
+        dataset_pulse_runs(ds, which="nope")
+    # the command line: bedsorting replay --dataset CSV
+    from bedsorting.cli import main
+
+    out = tmp_path / "cli"
+    assert main(["replay", "--dataset", str(tmp_path / "ds" / f"{ds.name}.csv"), "--which", "all", "--closure", "cui",
+                 "--fine-porosity", str(P_F), "--clip", "--out", str(out)]) == 0
+    written = json.loads((out / "replay.json").read_text())
+    assert [r["run"] for r in written["runs"]] == ["made", "other"]
+    assert written["runs"][0]["final_split_error"] < 1e-9 and (out / "replay.png").is_file()
+    with pytest.raises(SystemExit, match="RUN_DIR.*or --dataset"):
+        main(["replay", str(made), "--dataset"])
 
 
 def test_entry_edges_come_from_the_training_runs_and_close_the_surface_in_the_loss(tmp_path):

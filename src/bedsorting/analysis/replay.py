@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PARTS", "PulseRun", "load_pulse_run", "ReplayResult", "replay", "replay_figure", "replay_table",
+__all__ = ["PARTS", "PulseRun", "load_pulse_run", "dataset_pulse_runs", "ReplayResult", "replay", "replay_figure", "replay_table",
            "BedSpread", "bed_spread", "bed_spread_table", "ACCEPTANCE_EXPONENTS", "select_acceptance_exponent"]
 
 #: the parts of the split compared, in this order
@@ -72,6 +72,7 @@ class PulseRun:
     below_thickness: float          # m: the bed below the DEM's subsurface layer
     config: object = None           # the run's RunConfig
     bed: str | None = None          # sha256 of the run's bed file (runs on one bed share it)
+    fine_porosity: float | None = None  # p_f the run's closure rows used (runs read from a data set)
 
     @property
     def fractions(self) -> np.ndarray:
@@ -89,6 +90,8 @@ class PulseRun:
         deviation of the truncated distributions actually sampled, what a sieve analysis of the
         DEM's grains gives), the framework porosity ``p_g``, and ``p_f`` (default: the packing
         model :func:`bedsorting.closure.porosity.packing_porosity` of the fines' sorting)."""
+        if fine_porosity is None:
+            fine_porosity = self.fine_porosity
         if fine_porosity is None:
             from bedsorting.closure.porosity import packing_porosity
 
@@ -175,6 +178,83 @@ def load_pulse_run(folder: str | os.PathLike, rough_top: str = "surface") -> Pul
                     fed_count=np.array([r["fed_count"] for r in records]), below=change[:, 3],
                     below_thickness=g.edges[0] - g.floor_z, config=cfg,
                     bed=(manifest.get("bed") or {}).get("sha256"))
+
+
+#: The length unit of runs read from a closure data set, which hold lengths in gravel diameters
+#: (the replay is scale-free: every length of the component enters as a multiple of ``D``)
+DATASET_LENGTH_UNIT = 0.01
+
+
+def dataset_pulse_runs(dataset=None, which: str = "all") -> list[PulseRun]:
+    """The pulse runs of a closure data set (:mod:`bedsorting.surrogate.pulse_data`), rebuilt
+    from its rows: every row is one settled pulse and holds what a replay needs (the materials,
+    the layers' thicknesses in ``D``, the pulse's volume per bed area and its split), so a closure
+    can be replayed against the DEM runs of a data set, the shipped one included, without the run
+    folders.
+
+    ``dataset``: a :class:`~bedsorting.surrogate.datasets.TabularDataset`, the path of its CSV
+    (with its JSON sidecar beside it), or None for the shipped closure's data set.  ``which``:
+    ``"all"``, ``"train"``, ``"test"`` (the held-out runs), or one run's name (its folder name).
+
+    Lengths come back in units of :data:`DATASET_LENGTH_UNIT` gravel diameters (the data set holds
+    ratios); ``fine_porosity`` is the data set's ``p_f`` (what its rows were computed with), the
+    bed is unknown unless the data set records it (``metadata["runs"][name]["bed"]``), and
+    ``below`` (the part that reached the bed under the DEM's subsurface layer, which only the
+    ``zeta*_s`` rows use) is not kept in a data set: zeros, with ``below_thickness`` 0.
+    """
+    from bedsorting.surrogate.datasets import TabularDataset
+
+    if dataset is None:
+        from importlib.resources import files
+
+        dataset = Path(str(files("bedsorting.closure") / "data" / "default_closure_dataset.csv"))
+    if not isinstance(dataset, TabularDataset):
+        dataset = TabularDataset.load(dataset)
+    needed = ("size_ratio", "gravel_porosity", "fine_porosity", "gravel_gsd_sigma", "fine_gsd_sigma",
+              "split_surface", "split_subsurface", "split_top", "supply", "n_surface", "n_subsurface", "fed_count")
+    missing = [c for c in needed if c not in dataset.input_names + dataset.target_names]
+    if missing:
+        raise ValueError(f"data set {dataset.name}: no column(s) {', '.join(missing)}: not a closure data set of "
+                         f"settled pulses (bedsorting.surrogate.pulse_data)")
+    names = list(dict.fromkeys(dataset.groups.tolist()))           # in the data set's order
+    if which == "test":
+        names = [g for g in names if dataset.is_test[dataset.groups == g].all()]
+    elif which == "train":
+        names = [g for g in names if not dataset.is_test[dataset.groups == g].any()]
+    elif which != "all":
+        if which not in names:
+            raise ValueError(f"data set {dataset.name}: no run {which!r}; valid: 'all', 'train', 'test' or one of "
+                             f"{', '.join(names)}")
+        names = [which]
+    info = dataset.metadata.get("runs", {})
+    D = DATASET_LENGTH_UNIT
+    area = D * D
+    runs = []
+    for name in names:
+        rows = dataset.groups == name
+
+        def col(c):
+            return dataset.column(c)[rows]
+
+        def one(c):
+            v = col(c)
+            if not np.allclose(v, v[0], rtol=1e-12, atol=0.0):
+                raise ValueError(f"data set {dataset.name}, run {name}: column {c} is not constant over the run's "
+                                 f"rows ({v.min()!r} .. {v.max()!r})")
+            return float(v[0])
+
+        fed = col("supply") * D * area
+        parts = np.column_stack([col("split_surface"), col("split_subsurface"), col("split_top")]) * fed[:, None]
+        n = int(rows.sum())
+        meta = info.get(name, {})
+        runs.append(PulseRun(path=Path(name), name=name, gravel_diameter=D, fine_diameter=D * one("size_ratio"),
+                             gravel_gsd_sigma=one("gravel_gsd_sigma"), fine_gsd_sigma=one("fine_gsd_sigma"),
+                             area=area, surface_thickness=one("n_surface") * D,
+                             subsurface_thickness=one("n_subsurface") * D, gravel_porosity=one("gravel_porosity"),
+                             fed=fed, parts=parts, stop_reason=meta.get("stop_reason"), settled=np.ones(n, bool),
+                             fed_count=col("fed_count"), below=np.zeros(n), below_thickness=0.0,
+                             bed=meta.get("bed"), fine_porosity=one("fine_porosity")))
+    return runs
 
 
 @dataclass

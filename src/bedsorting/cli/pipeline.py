@@ -3,7 +3,7 @@
 ::
 
     bedsorting pipeline [--preset NAME|FILE.toml] [--out DIR] [--scheduler ADDRESS] [--workers N]
-                        [--until STAGE] [--install [DIR]]
+                        [--until STAGE] [--install [DIR]] [--from-dataset [CSV]]
     bedsorting pipeline --presets | --keys | --show [--preset NAME|FILE.toml]
 
 Stages (each skipped when its settings and the content of its inputs are unchanged and its
@@ -12,6 +12,10 @@ recorded outputs are intact, so a re-run resumes, also in a moved or copied fold
 (closure data set and the paper's 12 section data sets), ``train`` (closure network,
 CuiClosure least-squares fit, 12 section FNNs), ``export`` (ONNX + model card), ``report``
 (metrics table beside the paper's, figures).
+
+``--from-dataset [CSV]`` starts from a closure data set instead of the DEM sweeps (without a
+value: the shipped closure's, ``default_closure_dataset.csv``): the preset's training, export
+and report on those rows, in about a minute.
 
 ``--install`` copies the exported model, its card, the closure data set and the fitted
 CuiClosure parameters into the package's closure data folder (then
@@ -46,6 +50,10 @@ def register(subparsers) -> None:
     parser.add_argument("--install", nargs="?", const=_PACKAGE, metavar="DIR",
                         help="after the report, install the result as the default closure: into DIR, or "
                              "without DIR into the package's closure data folder (load_closure() then returns it)")
+    parser.add_argument("--from-dataset", nargs="?", const="shipped", default=None, metavar="CSV",
+                        help="start from a closure data set (a pipeline's datasets/closure.csv; without a value: the "
+                             "shipped closure's) instead of the preset's DEM sweeps: train, export and report in a "
+                             "minute")
     parser.add_argument("--presets", action="store_true", help="list the shipped presets and exit")
     parser.add_argument("--keys", action="store_true", help="print every preset key (type, default, range) and exit")
     parser.add_argument("--show", action="store_true", help="print the resolved --preset (TOML) and exit")
@@ -63,6 +71,14 @@ def _install_target(args):
               f"(load_closure() returns it from then on)")
         return target
     return args.install
+
+
+def _dataset(value):
+    if value != "shipped":
+        return value
+    from bedsorting.surrogate.pipeline import package_data_folder
+
+    return package_data_folder() / "default_closure_dataset.csv"
 
 
 def _run(args) -> int:
@@ -84,7 +100,7 @@ def _run(args) -> int:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     try:
         run_pipeline(args.preset, out=args.out, scheduler=args.scheduler, workers=args.workers,
-                     install=_install_target(args), until=args.until)
+                     install=_install_target(args), until=args.until, dataset=_dataset(args.from_dataset))
     except KeyboardInterrupt:
         print("bedsorting pipeline: interrupted; run the same command again to go on (completed stages and "
               "DEM runs are kept, stopped runs resume from their checkpoints)", file=sys.stderr)

@@ -54,6 +54,7 @@ class PipelineContext:
     store: StageStore
     scheduler: str | None = None
     workers: int | None = None
+    dataset: Path | None = None     # a closure data set to start from instead of the DEM sweeps
 
     @property
     def out(self) -> Path:
@@ -80,6 +81,8 @@ def _config_content_hash(cfg) -> str:
 
 
 def _dem_settings(ctx: PipelineContext) -> dict:
+    if ctx.dataset is not None:
+        return {"from_dataset": sha256_file(ctx.dataset)}
     return {"sweeps": [{**spec.to_dict(), "runs": [_config_content_hash(r.config) for r in spec.sweep().expand()]}
                        for spec in ctx.preset.sweeps]}
 
@@ -122,7 +125,11 @@ def _dem_wall_time(folders) -> dict:
 
 
 def run_dem(ctx: PipelineContext, inputs: dict) -> StageResult:
-    """Run (or resume, or skip) every sweep of the preset; info: the run folders by sweep."""
+    """Run (or resume, or skip) every sweep of the preset; info: the run folders by sweep.  Started
+    from a closure data set (``ctx.dataset``), no DEM runs: the data set stands for them."""
+    if ctx.dataset is not None:
+        ctx.echo(f"stage dem: none, the pipeline starts from the closure data set {ctx.dataset}")
+        return StageResult([], {"runs": {}, "dem_wall_s": None, "from_dataset": str(ctx.dataset)})
     sweeps = {s.name: s.sweep(ctx.out / "dem" / s.name) for s in ctx.preset.sweeps}
     rows = _run_sweeps(sweeps, ctx)
     failed = [r for rs in rows.values() for r in rs if not r["status"].startswith(("completed", "skipped"))]
@@ -176,6 +183,8 @@ def build_datasets(ctx: PipelineContext, inputs: dict) -> StageResult:
     from bedsorting.surrogate.from_runs import section_datasets
 
     p, dem_runs, folder = ctx.preset, inputs["dem"]["info"]["runs"], ctx.out / "datasets"
+    if ctx.dataset is not None:
+        return _copy_dataset(ctx, folder)
     where = "stage record dem"
     runs = {name: [ctx.path(f, where) for f in dem_runs[name]] for name in p.closure_sweeps()}
     closure = p.builder.build(runs, p.builder_settings())
@@ -194,6 +203,27 @@ def build_datasets(ctx: PipelineContext, inputs: dict) -> StageResult:
              f"{len(csvs) - 1} section data sets")
     info["sha256"] = {c.name: sha256_file(c) for c in csvs}
     return StageResult(csvs + [c.with_suffix(".json") for c in csvs], info)
+
+
+def _copy_dataset(ctx: PipelineContext, folder: Path) -> StageResult:
+    """The datasets stage of a pipeline started from a closure data set: that set, checked and
+    written as ``datasets/closure.csv`` (no section data sets: they need the DEM run folders)."""
+    from bedsorting.surrogate.datasets import TabularDataset
+
+    if ctx.preset["sections.enabled"]:
+        raise ValueError(f"preset {ctx.preset.name}: sections.enabled needs the DEM run folders; a pipeline started "
+                         f"from a closure data set needs a preset with sections.enabled = false (e.g. "
+                         f"closure-saturation)")
+    closure = TabularDataset.load(ctx.dataset)
+    _check_closure_dataset(closure, f"data set {ctx.dataset}")
+    closure.metadata = {**closure.metadata, "source_dataset": {"file": ctx.dataset.name,
+                                                               "sha256": sha256_file(ctx.dataset)}}
+    csv = closure.save(folder)
+    ctx.echo(f"stage datasets: closure data set {closure.n_rows} rows of {len(set(closure.groups))} runs from "
+             f"{ctx.dataset} ({int(closure.is_test.sum())} rows of held-out runs {closure.metadata.get('test_runs')})")
+    return StageResult([csv, csv.with_suffix(".json")],
+                       {"dem_config_hash": _dem_config_hash(closure), "section_runs": {},
+                        "sha256": {csv.name: sha256_file(csv)}})
 
 
 # ----------------------------------------------------------------------------- train
@@ -256,20 +286,16 @@ def _export_settings(ctx: PipelineContext) -> dict:
             "acceptance_exponents": list(ACCEPTANCE_EXPONENTS), "acceptance_rule": ACCEPTANCE_RULE}
 
 
-def _training_pulse_runs(ctx: PipelineContext, inputs: dict, closure) -> list:
-    """The training runs of the closure data set that are pulse runs and have stopped (one per
-    name: a run in two sweeps counts once), as :class:`~bedsorting.analysis.replay.PulseRun`."""
-    from bedsorting.analysis.replay import load_pulse_run
+def _pulse_runs(closure, which: str) -> list:
+    """The ``which`` ('train' or 'test') runs of a closure data set of settled pulses that have
+    stopped, as :class:`~bedsorting.analysis.replay.PulseRun`, rebuilt from its rows (the same
+    figures as from their folders: :func:`~bedsorting.analysis.replay.dataset_pulse_runs`); none
+    for data sets of other builders."""
+    from bedsorting.analysis.replay import dataset_pulse_runs
 
-    names = set(closure.groups[~closure.is_test].astype(str))
-    folders = {}
-    for fs in inputs["dem"]["info"]["runs"].values():
-        for f in fs:
-            path = ctx.path(f, "stage record dem")
-            if path.name in names and (path / "pulses.json").is_file():
-                folders.setdefault(path.name, path)
-    runs = [load_pulse_run(f) for _, f in sorted(folders.items())]
-    return [r for r in runs if r.stop_reason is not None]
+    if closure.metadata.get("builder") != "bedsorting.surrogate.pulse_data":
+        return []
+    return sorted((r for r in dataset_pulse_runs(closure, which) if r.stop_reason is not None), key=lambda r: r.name)
 
 
 def export_closure(ctx: PipelineContext, inputs: dict) -> StageResult:
@@ -300,7 +326,7 @@ def export_closure(ctx: PipelineContext, inputs: dict) -> StageResult:
     # the pulse fit sets it teacher-forced, on the DEM's state, which lies past the closure's
     # beta_sat wherever a bed holds more than the mean
     selection = None
-    pulse_runs = _training_pulse_runs(ctx, inputs, closure)
+    pulse_runs = _pulse_runs(closure, "train")
     if pulse_runs and math.isfinite(training["closure_net"]["info"].get("surface_acceptance_exponent") or math.inf):
         from bedsorting.analysis.replay import select_acceptance_exponent
 
@@ -341,7 +367,7 @@ def write_report(ctx: PipelineContext, inputs: dict) -> StageResult:
     from bedsorting.analysis.replay import bed_spread
     from bedsorting.surrogate.datasets import TabularDataset
 
-    spreads = bed_spread(_training_pulse_runs(ctx, inputs, TabularDataset.load(out / "datasets" / "closure.csv")))
+    spreads = bed_spread(_pulse_runs(TabularDataset.load(out / "datasets" / "closure.csv"), "train"))
     if spreads:   # the floor of the replay figures: the training runs' grains on other beds
         training = {**training, "bed_spread": [{k: v for k, v in s.summary().items() if k != "runs"}
                                                for s in spreads]}
@@ -357,20 +383,17 @@ def _replay_held_out(ctx: PipelineContext, inputs: dict, folder: Path) -> tuple[
     from bedsorting.analysis.replay import replay, replay_figure
     from bedsorting.closure import CuiClosure, OnnxClosure
     from bedsorting.io.files import atomic_path
+    from bedsorting.surrogate.datasets import TabularDataset
 
-    test_runs = set(json.loads((ctx.out / "datasets" / "closure.json").read_text(encoding="utf-8"))
-                    ["metadata"].get("test_runs", []))
-    runs = inputs["dem"]["info"]["runs"]
-    held = [ctx.path(f, "stage record dem") for fs in runs.values() for f in fs if Path(f).name in test_runs]
-    held = [f for f in held if (f / "pulses.json").is_file()]
+    held = _pulse_runs(TabularDataset.load(ctx.out / "datasets" / "closure.csv"), "test")
     if not held:
         return [], []
     net, cui = OnnxClosure(ctx.out / "export" / "closure.onnx"), CuiClosure(ctx.out / "models" / "cui_parameters.json")
     summaries, net_results = [], []
-    for f in sorted(held):
+    for run in held:
         for name, closure in (("closure net (ONNX)", net), ("CuiClosure (fitted)", cui)):
-            res = replay(f, closure=closure, out_of_range="clip")
-            summaries.append({"name": f.name, **res.summary(), "closure": name})
+            res = replay(run, closure=closure, out_of_range="clip")
+            summaries.append({"name": run.name, **res.summary(), "closure": name})
             if closure is net:
                 net_results.append(res)
     folder.mkdir(parents=True, exist_ok=True)
@@ -444,7 +467,8 @@ def stage_install(out, *, target, echo=print) -> list[Path]:
 
 # ----------------------------------------------------------------------------- entry point
 def run_pipeline(preset: str | os.PathLike | PipelinePreset = "quick", out=None, scheduler: str | None = None,
-                 workers: int | None = None, install=None, until: str = "report", echo=print) -> dict:
+                 workers: int | None = None, install=None, until: str = "report", echo=print,
+                 dataset: str | os.PathLike | None = None) -> dict:
     """Run the pipeline (module docstring); return the stage records by name.
 
     Parameters
@@ -462,6 +486,12 @@ def run_pipeline(preset: str | os.PathLike | PipelinePreset = "quick", out=None,
         :func:`package_data_folder` for the package's default closure).  ``None``: no install.
     until : str
         Last stage to run (one of :data:`STAGES`).
+    dataset : path-like, optional
+        Start from this closure data set (a CSV written by a pipeline, its JSON sidecar beside it;
+        e.g. the shipped ``default_closure_dataset.csv``) instead of the preset's DEM sweeps: the
+        training, export (with the replay's choice of the acceptance exponent) and report of the
+        preset on those rows, in a minute.  The preset's sweeps are not run; section data sets need
+        ``sections.enabled = false``.
     """
     import time
 
@@ -474,10 +504,15 @@ def run_pipeline(preset: str | os.PathLike | PipelinePreset = "quick", out=None,
     if install is not None and until != STAGES[-1]:
         raise ValueError(f"install needs the whole pipeline (until={STAGES[-1]!r}), got until={until!r}")
     out = Path(out) if out is not None else Path(f"pipeline-{preset.name}")
+    if dataset is not None:
+        dataset = Path(dataset).resolve()
+        if not dataset.is_file() or not dataset.with_suffix(".json").is_file():
+            raise ValueError(f"dataset: {dataset} is not a closure data set (a CSV with its JSON sidecar "
+                             f"{dataset.with_suffix('.json').name} beside it)")
     store = StageStore(out, echo)
     atomic_write_json(store.folder / "preset.json", preset.to_dict())
     t0 = time.perf_counter()
-    records = run_stages(PIPELINE, PipelineContext(preset, store, scheduler, workers), store, until)
+    records = run_stages(PIPELINE, PipelineContext(preset, store, scheduler, workers, dataset), store, until)
     if "report" in records:
         echo((store.folder / "report" / "metrics.md").read_text(encoding="utf-8"))
     if install is not None:

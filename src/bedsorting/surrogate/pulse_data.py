@@ -147,6 +147,8 @@ def build_pulse_dataset(folders, settings: PulseDataSettings | None = None, test
     settings = settings or PulseDataSettings()
     inputs, targets, groups, runs = [], [], [], {}
     for folder in folders:
+        if Path(folder).name in runs:       # one run in two sweeps (its folder name holds its config hash)
+            continue
         run = load_pulse_run(folder)
         rows = pulse_rows(run, settings)
         inputs.append(np.column_stack([rows[c.name] for c in INPUT_COLUMNS]))
@@ -155,7 +157,7 @@ def build_pulse_dataset(folders, settings: PulseDataSettings | None = None, test
         runs[Path(folder).name] = {"config_hash": run.config.hash, "pulses": int(len(run.fed)),
                                    "stop_reason": run.stop_reason,
                                    "surface_layers": float(rows["n_surface"][0]),
-                                   "subsurface_layers": float(rows["n_subsurface"][0])}
+                                   "subsurface_layers": float(rows["n_subsurface"][0]), "bed": run.bed}
     if not inputs:
         raise ValueError("build_pulse_dataset: no run folders given")
     groups = np.asarray(groups)
