@@ -9,7 +9,7 @@ Three checks, each at every ``engine.dt_fraction`` (``--fractions``, default 0.1
 2. **Packing.** Uniform 1 cm spheres poured in air and settled (``experiments.packing``, seed 1).
    Printed: the porosity of the window, against the seed-to-seed spread of such packings (0.003,
    docs/porosity.md).
-3. **Regime.** ``closure-saturation`` runs at d/D 0.3 on the beds ``--seeds`` (default 1),
+3. **Regime.** ``closure-saturation`` runs at d/D 0.3 (``--size-ratio``) on the beds ``--seeds`` (default 1),
    pulse and settle to saturation. Printed: the final split of the arrived fines (surface /
    subsurface / top, ``analysis.replay``'s mapping) and the surface's ``beta``, mean over the
    beds, against the DEM's own bed-to-bed spread at that ratio (``benchmarks/bed_spread.py``:
@@ -19,12 +19,18 @@ Three checks, each at every ``engine.dt_fraction`` (``--fractions``, default 0.1
    differences against the first fraction are printed too (mean, standard error, how many
    beds share the sign).
 
+Each fraction pours its own gravel bed by default (the bed's settling follows the time step
+too), so a bed-by-bed difference mixes the bed's change with the feeding's. ``--same-bed`` feeds
+every fraction on the bed the first fraction poured (``bed.file``): the difference is then the
+feeding's time step alone, on one gravel skeleton.
+
 A fraction passes when every result stays within 1 % of ``e``, within the packing spread and
 within the bed-to-bed spread of the 0.1 result. The largest fraction that passes is the
 candidate default of the closure presets. Runs are run folders under ``--out``, so an
 interrupted study resumes.
 
-    python benchmarks/dt_study.py [--out runs/dt-study] [--fractions 0.1 0.15 0.2]
+    python benchmarks/dt_study.py [--out runs/dt-study] [--fractions 0.1 0.15 0.2] [--seeds 1 2 3]
+        [--same-bed] [--size-ratio 0.3]
 """
 from __future__ import annotations
 
@@ -64,15 +70,25 @@ def packing(fraction: float) -> float:
                               log=lambda _m: None).porosity)
 
 
-def regime(fraction: float, out: Path, seed: int = 1) -> tuple[np.ndarray, float, float]:
-    """Final split (surface, subsurface, top), surface beta and wall time of a d/D 0.3 pulse run."""
+def _folder_name(fraction: float, seed: int, size_ratio: float, same_bed: bool) -> str:
+    """The run folder of one regime run (the names of the earlier studies kept for d/D 0.3)."""
+    return (f"regime-dt{fraction:g}" + ("" if seed == 1 else f"-bed{seed}") + ("-samebed" if same_bed else "")
+            + ("" if size_ratio == 0.3 else f"-r{size_ratio:g}"))
+
+
+def regime(fraction: float, out: Path, seed: int = 1, bed_file: Path | None = None,
+           size_ratio: float = 0.3) -> tuple[np.ndarray, float, float]:
+    """Final split (surface, subsurface, top), surface beta and wall time of a pulse run at
+    ``size_ratio`` (default d/D 0.3); ``bed_file``: feed on that settled bed instead of pouring one."""
     from bedsorting.analysis.replay import load_pulse_run
     from bedsorting.experiments import load_config, run
 
-    cfg = load_config("closure-saturation", {"fines.size_ratio": 0.3, "bed.seed": seed,
-                                             "engine.dt_fraction": fraction, "run.progress": False,
-                                             "run.threads": 1})
-    folder = out / f"regime-dt{fraction:g}" if seed == 1 else out / f"regime-dt{fraction:g}-bed{seed}"
+    over = {"fines.size_ratio": size_ratio, "bed.seed": seed, "engine.dt_fraction": fraction,
+            "run.progress": False, "run.threads": 1}
+    if bed_file is not None:
+        over["bed.file"] = str(bed_file)
+    cfg = load_config("closure-saturation", over)
+    folder = out / _folder_name(fraction, seed, size_ratio, bed_file is not None)
     t0 = time.perf_counter()
     run(cfg, out=folder, echo=lambda _m: None)
     pulses = load_pulse_run(folder)
@@ -80,11 +96,12 @@ def regime(fraction: float, out: Path, seed: int = 1) -> tuple[np.ndarray, float
     return split, float(pulses.beta()[-1, 0]), time.perf_counter() - t0
 
 
-def regime_or_failure(fraction: float, out: Path, seed: int):
+def regime_or_failure(fraction: float, out: Path, seed: int, bed_file: Path | None = None,
+                      size_ratio: float = 0.3):
     """:func:`regime`, or NaNs when the run fails (a gravel bed that does not settle at this time
     step is a result of the study too: printed, left out of the means, and the fraction fails)."""
     try:
-        return regime(fraction, out, seed)
+        return regime(fraction, out, seed, bed_file, size_ratio)
     except ValueError as exc:
         print(f"dt_fraction {fraction:g}, bed {seed}: FAILED: {exc}", flush=True)
         return np.full(3, np.nan), float("nan"), 0.0
@@ -95,16 +112,20 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("runs/dt-study"))
     ap.add_argument("--fractions", type=float, nargs="+", default=[0.1, 0.15, 0.2])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1], help="beds of the regime runs")
+    ap.add_argument("--same-bed", action="store_true",
+                    help="feed every fraction on the bed the first fraction poured (the feeding's time step alone)")
+    ap.add_argument("--size-ratio", type=float, default=0.3, help="d/D of the regime runs (default 0.3)")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     for f in args.fractions:
         e1, e2 = restitution(f, 0.01), restitution(f, 0.002)
         p = packing(f)
-        per_bed = [regime_or_failure(f, args.out, seed) for seed in args.seeds]
+        per_bed = [regime_or_failure(f, args.out, seed, _first_bed(args, seed) if f != args.fractions[0] else None,
+                                     args.size_ratio) for seed in args.seeds]
         for seed, (sp, b, w) in zip(args.seeds, per_bed):
             if np.isfinite(b):
-                print(f"dt_fraction {f:g}, bed {seed}: d/D 0.3 split " + "/".join(f"{v:.3f}" for v in sp)
+                print(f"dt_fraction {f:g}, bed {seed}: d/D {args.size_ratio:g} split " + "/".join(f"{v:.3f}" for v in sp)
                       + f", surface beta {b:.3f} ({w:.0f} s)", flush=True)
         split = np.nanmean([sp for sp, _, _ in per_bed], axis=0)
         beta = float(np.nanmean([b for _, b, _ in per_bed]))
@@ -114,7 +135,7 @@ def main(argv=None) -> int:
     ref = rows[0]
     print(f"\nagainst dt_fraction {ref[0]:g}: restitution within 1 % of e = {E}, porosity within {PACKING_SPREAD}, "
           f"split within {SPLIT_SPREAD}, beta within {BETA_SPREAD}")
-    print(f"| dt_fraction | e (1 cm) | e (2 mm) | porosity | d/D 0.3 split surface/sub/top (mean of beds "
+    print(f"| dt_fraction | e (1 cm) | e (2 mm) | porosity | d/D {args.size_ratio:g} split surface/sub/top (mean of beds "
           f"{args.seeds}) | surface beta | run wall s | passes |")
     print("|---|---|---|---|---|---|---|---|")
     best = ref[0]
@@ -130,6 +151,14 @@ def main(argv=None) -> int:
     if len(args.seeds) > 1:
         print_paired(rows, args.seeds)
     return 0
+
+
+def _first_bed(args, seed: int) -> Path | None:
+    """With ``--same-bed``, the bed file of the first fraction's run on bed ``seed`` (None: pour one)."""
+    if not args.same_bed:
+        return None
+    bed = args.out / _folder_name(args.fractions[0], seed, args.size_ratio, False) / "bed.npz"
+    return bed if bed.is_file() else None
 
 
 def paired(ref_values, values) -> tuple[float, float, int, int]:
