@@ -15,21 +15,38 @@ With a pipeline folder (its ``datasets/closure.csv``) it also prints the floor o
 mean over the other beds of the same d/D, each interpolated in ``beta`` before the pulse, pooled
 over the runs.
 
+A closure data set (``--dataset [CSV]``; without a value the shipped closure's) stands for its
+runs (:func:`bedsorting.analysis.replay.dataset_pulse_runs`): the shipped data's floor needs no
+DEM run folders.
+
     python benchmarks/bed_spread.py PIPELINE_OR_SWEEP_DIR
+    python benchmarks/bed_spread.py --dataset [CSV]
 """
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from bedsorting.analysis.replay import bed_spread, bed_spread_table, load_pulse_run
+from bedsorting.analysis.replay import bed_spread, bed_spread_table, dataset_pulse_runs, load_pulse_run
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("folder", type=Path, help="a pipeline folder (its dem/*/runs) or a sweep folder (its runs)")
+    ap.add_argument("folder", type=Path, nargs="?",
+                    help="a pipeline folder (its dem/*/runs) or a sweep folder (its runs)")
+    ap.add_argument("--dataset", nargs="?", const="shipped", default=None, metavar="CSV",
+                    help="the runs of a closure data set instead (no value: the shipped closure's)")
     args = ap.parse_args(argv)
-    runs = [load_pulse_run(p.parent) for p in sorted(args.folder.glob("**/runs/*/pulses.json"))]
+    if (args.folder is None) == (args.dataset is None):
+        ap.error("give a folder or --dataset")
+    if args.dataset is not None:
+        from bedsorting.surrogate.pipeline import package_data_folder
+
+        data = package_data_folder() / "default_closure_dataset.csv" if args.dataset == "shipped" else Path(args.dataset)
+        runs = dataset_pulse_runs(data)
+    else:
+        data = args.folder / "datasets" / "closure.csv"
+        runs = [load_pulse_run(p.parent) for p in sorted(args.folder.glob("**/runs/*/pulses.json"))]
     spreads = bed_spread(runs)
     print("per run: final split surface/subsurface/top; surface beta at the end")
     for s in spreads:
@@ -40,7 +57,6 @@ def main(argv=None) -> int:
                   + f"   {float(run.beta()[-1, 0]):.3f}")
     print()
     print(bed_spread_table(spreads))
-    data = args.folder / "datasets" / "closure.csv"
     if data.is_file():
         print()
         for layer, (r2, rmse, rows) in zeta_floor(data).items():
