@@ -240,3 +240,23 @@ def test_engine_sleep_keys_reach_the_feeding_engine_only_and_stay_out_of_the_has
     assert make_simulation(base, "feed").sleep is None
     with pytest.raises(ValueError, match="engine.sleep = true needs engine.backend = 'native'"):
         make_simulation(on.replace({"engine.backend": "lammps"}), "feed")
+
+
+def test_the_bed_keeps_its_time_step_when_the_feeding_takes_a_larger_one():
+    """bed.dt_fraction: the bed's pour at its own fraction of the gravel's Rayleigh time, the
+    feeding at engine.dt_fraction of the fine's; the bed then hashes as the bed of a run fed at
+    the bed's step (one bed whatever the feeding's step), and the key is out of the hash while 0."""
+    from bedsorting.dem.material import Material, rayleigh_time
+    from bedsorting.experiments.bed import bed_hash
+    from bedsorting.experiments.engine import time_step
+
+    base = RunConfig({"fines.size_ratio": 0.1})
+    assert base.hash == base.replace({"bed.dt_fraction": 0.0}).hash
+    big = base.replace({"engine.dt_fraction": 0.2, "bed.dt_fraction": 0.1})
+    mat = Material.paper()
+    # T_R = pi r sqrt(rho/G) / (0.1631 nu + 0.8766) of the 1 cm gravel and of the 1 mm fines
+    t_gravel, t_fine = float(rayleigh_time(0.005, mat)), float(rayleigh_time(0.0005, mat))
+    assert time_step(big, "bed") == pytest.approx(0.1 * t_gravel, rel=1e-12) == time_step(base, "bed")
+    assert time_step(big, "feed") == pytest.approx(0.2 * t_fine, rel=1e-12)
+    assert bed_hash(big) == bed_hash(base) != bed_hash(base.replace({"engine.dt_fraction": 0.2}))
+    assert big.hash != base.replace({"engine.dt_fraction": 0.2}).hash

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bedsorting.experiments.config import KEYS, RunConfig, load_config
+from bedsorting.experiments.engine import dt_fraction
 from bedsorting.experiments.layers import bed_surface, solid_fraction_profile
 from bedsorting.experiments.sizes import mean_volume, sample_diameters, size_bounds
 from bedsorting.io.snapshot import GRAVEL, Snapshot
@@ -52,7 +53,10 @@ def bed_hash(cfg: RunConfig) -> str:
     keys = list(BED_KEYS)
     if cfg["bed.in_fluid"]:
         keys += ["fluid.enabled", "fluid.density", "fluid.viscosity"]
-    text = json.dumps({k: cfg[k] for k in keys}, sort_keys=True, separators=(",", ":"))
+    values = {k: cfg[k] for k in keys}
+    # the bed's own time step (bed.dt_fraction, else engine.dt_fraction): one bed whatever the feeding's
+    values["engine.dt_fraction"] = dt_fraction(cfg, "bed")
+    text = json.dumps(values, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
 

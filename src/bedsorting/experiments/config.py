@@ -186,6 +186,10 @@ SCHEMA: tuple[Key, ...] = (
        lo=0.0, lo_open=True),
     _k("bed.in_fluid", bool, False, "", "Pour and settle the bed in the fluid (default: in air)."),
     _k("bed.freeze", bool, True, "", "Freeze the settled gravel during feeding (immobile bed)."),
+    _k("bed.dt_fraction", float, 0.0, "", "Fraction of the gravel's Rayleigh time used as the time step of "
+       "the bed's pour and settling (0: engine.dt_fraction), so that the feeding can take a larger step "
+       "on the same bed (docs/design.md section 3). Out of the hash while 0.", lo=0.0, hi=0.5,
+       hash_default=False),
     _k("bed.profile_slab", float, 0.0, "m", "Slab thickness of the porosity profile (0: D_m / 4).", lo=0.0),
     # -- fines
     _k("fines.distribution", str, "uniform", "", "Fine sizes: 'uniform', 'lognormal' (by grain count) or "

@@ -49,8 +49,16 @@ def rayleigh_time(diameter: float, density: float, youngs_modulus: float, poisso
     return math.pi * 0.5 * diameter * math.sqrt(density / shear) / (0.1631 * poisson_ratio + 0.8766)
 
 
+def dt_fraction(cfg: RunConfig, phase: str) -> float:
+    """The Rayleigh-time fraction of ``phase``: ``bed.dt_fraction`` for the bed when set, else
+    ``engine.dt_fraction``."""
+    if phase == "bed" and cfg["bed.dt_fraction"] > 0:
+        return cfg["bed.dt_fraction"]
+    return cfg["engine.dt_fraction"]
+
+
 def time_step(cfg: RunConfig, phase: str) -> float:
-    """Time step (s): ``engine.dt``, or ``engine.dt_fraction`` of the smallest grain's Rayleigh time."""
+    """Time step (s): ``engine.dt``, or :func:`dt_fraction` of the smallest grain's Rayleigh time."""
     if cfg["engine.dt"] > 0:
         return cfg["engine.dt"]
     d = smallest_diameter(cfg, phase)
@@ -62,9 +70,9 @@ def time_step(cfg: RunConfig, phase: str) -> float:
         material = Material(density=cfg["material.density"], youngs_modulus=cfg["material.youngs_modulus"],
                             poisson_ratio=cfg["material.poisson_ratio"], friction=cfg["material.friction"],
                             restitution=cfg["material.restitution"])
-        return cfg["engine.dt_fraction"] * float(engine_rayleigh(0.5 * d, material))
+        return dt_fraction(cfg, phase) * float(engine_rayleigh(0.5 * d, material))
     args = (d, cfg["material.density"], cfg["material.youngs_modulus"], cfg["material.poisson_ratio"])
-    return cfg["engine.dt_fraction"] * rayleigh_time(*args)
+    return dt_fraction(cfg, phase) * rayleigh_time(*args)
 
 
 def make_simulation(cfg: RunConfig, phase: str):
