@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["PARTS", "PulseRun", "load_pulse_run", "dataset_pulse_runs", "ReplayResult", "replay", "replay_figure", "replay_table",
-           "BedSpread", "bed_spread", "bed_spread_table", "ACCEPTANCE_EXPONENTS", "select_acceptance_exponent"]
+           "BedSpread", "bed_spread", "bed_spread_table", "run_difference", "ACCEPTANCE_EXPONENTS", "select_acceptance_exponent"]
 
 #: the parts of the split compared, in this order
 PARTS = ("surface", "subsurface", "top")
@@ -423,6 +423,15 @@ def _grains(run: PulseRun) -> tuple:
             round(run.fine_gsd_sigma, 4))
 
 
+def run_difference(a: PulseRun, b: PulseRun) -> tuple[float, float, float]:
+    """The replay's three figures between two runs, one taken as the model of the other: the
+    largest difference of the three parts of a pulse over the pulses both have (paired by index),
+    of the cumulative split (each run's own pulses), and of the layers' ``beta`` at the end."""
+    n = min(len(a.fed), len(b.fed))
+    return (float(np.abs(a.fractions[:n] - b.fractions[:n]).max()), float(np.abs(a.split - b.split).max()),
+            float(np.abs(a.beta()[-1] - b.beta()[-1]).max()))
+
+
 def bed_spread(runs) -> list[BedSpread]:
     """For every group of runs of the same grains (``d/D`` and both sigmas by mass) on two or
     more beds, the replay's figures between each pair of runs on different beds (module doc;
@@ -446,18 +455,15 @@ def bed_spread(runs) -> list[BedSpread]:
     out = []
     for key in sorted(groups):
         members = groups[key]
-        fractions = [m.fractions for m in members]
-        splits = [m.split for m in members]
-        betas = [m.beta()[-1] for m in members]
         pulse, final, beta = [], [], []
         for i in range(len(members)):
             for j in range(i + 1, len(members)):
                 if members[i].bed is not None and members[i].bed == members[j].bed:
                     continue
-                n = min(len(fractions[i]), len(fractions[j]))
-                pulse.append(float(np.abs(fractions[i][:n] - fractions[j][:n]).max()))
-                final.append(float(np.abs(splits[i] - splits[j]).max()))
-                beta.append(float(np.abs(betas[i] - betas[j]).max()))
+                p, f, b = run_difference(members[i], members[j])
+                pulse.append(p)
+                final.append(f)
+                beta.append(b)
         if not pulse:
             continue
         out.append(BedSpread(material={"size_ratio": key[0], "gravel_gsd_sigma": key[1], "fine_gsd_sigma": key[2]},
