@@ -259,3 +259,30 @@ def test_a_pipeline_started_from_a_closure_data_set_remakes_the_closure_without_
         assert a["name"] == b["name"] and a["closure"] == b["closure"]
         for key in ("final_split_error", "beta_error", "worst_pulse_error"):
             assert a[key] == pytest.approx(b[key], rel=1e-9, abs=1e-12)
+
+
+def test_acceptance_rounds_refit_until_the_replay_keeps_the_exponent_the_fit_held(tiny, tmp_path):
+    """closure_fit.acceptance_rounds: fit, replay the training runs, refit with the exponent the
+    replay chose, until it chooses the one held (a fixed point) or the rounds run out; the kept
+    net, its ONNX file and the Cui fit carry the last exponent held, and the card says so."""
+    out, _, _ = tiny
+    data = load_preset("tiny").to_dict()
+    data["sections"]["enabled"] = False
+    data["closure_fit"]["acceptance_rounds"] = 2
+    run_pipeline(load_preset(data), out=tmp_path / "rounds", dataset=out / "datasets" / "closure.csv",
+                 echo=lambda m: None)
+    training = json.loads((tmp_path / "rounds" / "models" / "training.json").read_text())
+    rounds = training["closure_net"]["acceptance_rounds"]
+    assert 1 <= len(rounds) <= 3
+    for before, after in zip(rounds, rounds[1:]):          # every refit held what the replay before it chose
+        assert after["held"] == pytest.approx(before["selected"]) and before["held"] != before["selected"]
+    last = rounds[-1]
+    assert last["held"] == last["selected"] or len(rounds) == 3
+    kept = training["closure_net"]["info"]["surface_acceptance_exponent"]
+    assert kept == pytest.approx(last["held"])
+    if len(rounds) > 1:                                      # refitted: the net and the Cui form held it
+        assert training["closure_net"]["fit_settings"]["acceptance_exponent"] == pytest.approx(last["held"])
+        assert CuiClosure(tmp_path / "rounds" / "models" / "cui_parameters.json").surface_acceptance_exponent == \
+            pytest.approx(last["held"])
+    card = json.loads((tmp_path / "rounds" / "export" / "model_card.json").read_text())
+    assert card["training"]["acceptance_rounds"] == rounds

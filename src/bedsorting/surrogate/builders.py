@@ -234,12 +234,17 @@ PULSE_FIT_KEYS = (
     _k("closure_fit", "acceptance_exponent", float, 0.0, "kappa of the surface acceptance 1 - x_a^kappa held fixed "
        "in the fit (>= 1); 0: fitted with the coefficient functions. Either way the export stage chooses it again "
        "by replaying the training runs (docs/closure-data.md).", lo=0.0),
+    _k("closure_fit", "acceptance_rounds", int, 0, "Refits at the exponent the free-running replay of the training "
+       "runs chooses (analysis.replay.select_acceptance_exponent), until it chooses the one the fit held: at most "
+       "this many refits (0: none; the export stage still chooses, and its choice then may differ from what "
+       "the coefficient functions were fitted with).", lo=0),
 )
 
 
 def _pulse_fit_settings(fit: Mapping[str, Any]):
     from bedsorting.surrogate.pulse_training import PulseFitSettings
 
+    fit = {k: v for k, v in fit.items() if k != "acceptance_rounds"}      # the pipeline's, not the fit's
     return PulseFitSettings(**{**fit, "hidden": tuple(fit["hidden"]), "features": tuple(fit["features"])})
 
 

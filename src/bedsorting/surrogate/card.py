@@ -84,6 +84,7 @@ def write_model_card(folder, onnx_path, preset, data: dict, training: dict, ort_
                      "why_optimizer": WHY_OPTIMIZER.get(net["training"]["optimizer"], ""),
                      **{k: net["info"].get(k) for k in CONSTANT_KEYS},
                      "acceptance_exponent_selection": net.get("acceptance_exponent_selection"),
+                     "acceptance_rounds": net.get("acceptance_rounds") or [],
                      "feature_bounds": net["info"].get("feature_bounds")},
         "valid_ranges": training["valid_ranges"],
         "valid_ranges_rule": training.get("valid_ranges_rule", ""),
@@ -130,6 +131,12 @@ def write_model_card(folder, onnx_path, preset, data: dict, training: dict, ort_
         md += [f"| {e['kappa']:.3g} | {e['worst_pulse']:.3f} | {e['mean_pulse']:.3f} | {e['final_split']:.3f} | "
                f"{e['beta']:.3f} |" for e in sel["scan"]]
         md += [""]
+        rounds = net.get("acceptance_rounds") or []
+        if rounds:
+            md += ["Fitted in rounds (`closure_fit.acceptance_rounds`): "
+                   + "; ".join(f"held {r['held']:.3g}, the replay chose {r['selected']:g}" for r in rounds)
+                   + (" (a fixed point)." if rounds[-1]["held"] == rounds[-1]["selected"] else
+                      " (the rounds ran out before a fixed point)."), ""]
     md += ["## Infinity", "", INF_NOTE, "", metrics_text(training)]
     md_path = folder / "model_card.md"
     atomic_write_text(md_path, "\n".join(md) + "\n")

@@ -249,15 +249,25 @@ def train_models(ctx: PipelineContext, inputs: dict) -> StageResult:
     data, models = inputs["datasets"], ctx.out / "models"
     closure = TabularDataset.load(ctx.out / "datasets" / "closure.csv")
     model, result, info = fits.fit_closure_network(closure, ctx.preset)
-    outputs = [fits.save_closure_net(models / "closure_net.pt", model, info)]
     train_rows = ~closure.is_test
     measured = {n: [float(closure.column(n)[train_rows].min()), float(closure.column(n)[train_rows].max())]
                 for n in INPUT_NAMES[:5]}
     builder = ctx.preset.builder
-    valid_ranges = (builder.valid_ranges or fits.closure_valid_ranges)(measured, info["features"] if
-                                                                       builder.valid_ranges is None else info)
+
+    def ranges(info):
+        return (builder.valid_ranges or fits.closure_valid_ranges)(measured, info["features"] if
+                                                                   builder.valid_ranges is None else info)
+
     digest_csv = data["info"]["sha256"]["closure.csv"]
-    cui_params, cui_report = (builder.fit_cui or fits.fit_cui)(closure, ctx.preset, valid_ranges, digest_csv,
+    rounds = _acceptance_rounds(ctx, closure, model, result, info, ranges, digest_csv, data["info"]["dem_config_hash"])
+    preset = ctx.preset
+    if rounds:
+        model, result, info = rounds[-1].pop("fit")
+        # the Cui form is fitted with the exponent the rounds held last
+        preset = preset.replace({"closure_fit.acceptance_exponent": rounds[-1]["held"]})
+    outputs = [fits.save_closure_net(models / "closure_net.pt", model, info)]
+    valid_ranges = ranges(info)
+    cui_params, cui_report = (builder.fit_cui or fits.fit_cui)(closure, preset, valid_ranges, digest_csv,
                                                                data["info"]["dem_config_hash"])
     atomic_write_json(models / "cui_parameters.json", cui_params)
     metrics = (builder.held_out or fits.held_out_metrics)(closure, model, cui_params, valid_ranges)
@@ -265,9 +275,9 @@ def train_models(ctx: PipelineContext, inputs: dict) -> StageResult:
                     if rel.startswith("datasets/ds") and rel.endswith(".csv")]
     (models / "sections").mkdir(parents=True, exist_ok=True)
     sections, section_files = fits.fit_section_networks(section_sets, ctx.preset, models / "sections")
-    t_settings, fit_settings = fits.closure_settings(ctx.preset)
+    t_settings, fit_settings = fits.closure_settings(preset)
     record = {"closure_net": {"training": result.to_dict(), "info": info, "settings": t_settings.to_dict(),
-                              "fit_settings": fit_settings}, "measured_ranges": measured,
+                              "fit_settings": fit_settings, "acceptance_rounds": rounds}, "measured_ranges": measured,
               "valid_ranges_rule": builder.valid_ranges_rule or fits.VALID_RANGES_RULE, "cui_fit": cui_report,
               "closure_metrics": metrics,
               "valid_ranges": valid_ranges, "sections": sections}
@@ -275,6 +285,42 @@ def train_models(ctx: PipelineContext, inputs: dict) -> StageResult:
     ctx.echo(f"stage train: closure net {result.wall_time_s:.1f} s ({result.iterations} {result.optimizer} "
              f"iterations), Cui fit {cui_report['wall_time_s']:.1f} s, {len(sections)} section models")
     return StageResult(outputs + [models / "cui_parameters.json", models / "training.json"] + section_files)
+
+
+def _acceptance_rounds(ctx, closure, model, result, info, ranges, digest_csv, dem_hash) -> list:
+    """``closure_fit.acceptance_rounds``: while the free-running replay of the training runs
+    (:func:`~bedsorting.analysis.replay.select_acceptance_exponent`) chooses another surface
+    acceptance exponent than the fit held, refit with that one held; at most that many refits.
+    Returns one entry per replay (the last holds ``"fit"``, the ``(model, result, info)`` to keep);
+    none when the key is 0, or the fit has no exponent, or no training run is a pulse run."""
+    import tempfile
+
+    from bedsorting.analysis.replay import select_acceptance_exponent
+    from bedsorting.closure import OnnxClosure
+    from bedsorting.surrogate import fits
+    from bedsorting.surrogate.export import closure_metadata, export_closure_onnx
+
+    limit = ctx.preset.table("closure_fit").get("acceptance_rounds", 0)
+    runs = _pulse_runs(closure, "train")
+    if not limit or not runs or not math.isfinite(info.get("surface_acceptance_exponent") or math.inf):
+        return []
+    training, fit = fits.closure_settings(ctx.preset)
+    history = []
+    with tempfile.TemporaryDirectory() as tmp:
+        while True:
+            path = export_closure_onnx(model, Path(tmp) / f"round{len(history)}.onnx",
+                                       closure_metadata(ranges(info), digest_csv, dem_hash, {}, None, info))
+            sel = select_acceptance_exponent(OnnxClosure(path), runs)
+            history.append({"held": sel["fitted"], "selected": sel["selected"],
+                            "worst_pulse": next(e["worst_pulse"] for e in sel["scan"] if e["kappa"] == sel["selected"])})
+            ctx.echo(f"stage train: acceptance round {len(history)}: fitted with kappa {sel['fitted']:.3g}, the replay "
+                     f"of {len(runs)} training runs chooses {sel['selected']:g} (mean worst pulse "
+                     f"{history[-1]['worst_pulse']:.3f})")
+            if sel["selected"] == sel["fitted"] or len(history) > limit:
+                history[-1]["fit"] = (model, result, info)
+                return history
+            model, result, info = ctx.preset.builder.fit(closure, {**fit, "acceptance_exponent": sel["selected"]},
+                                                         training)
 
 
 # ----------------------------------------------------------------------------- export

@@ -137,6 +137,13 @@ class PipelinePreset:
     def __repr__(self) -> str:
         return f"PipelinePreset({self.name!r}, sweeps={[s.name for s in self.sweeps]})"
 
+    def replace(self, values: Mapping[str, Any]) -> "PipelinePreset":
+        """A copy with some values (dotted keys it already has) replaced; the same name and sweeps."""
+        unknown = [k for k in values if k not in self._values]
+        if unknown:
+            raise KeyError(f"preset {self.name}: no key(s) {', '.join(unknown)}")
+        return PipelinePreset(self.name, {**self._values, **values}, self.sweeps, self.source)
+
     @property
     def description(self) -> str:
         return self["pipeline.description"]
