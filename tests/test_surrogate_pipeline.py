@@ -269,6 +269,7 @@ def test_acceptance_rounds_refit_until_the_replay_keeps_the_exponent_the_fit_hel
     data = load_preset("tiny").to_dict()
     data["sections"]["enabled"] = False
     data["closure_fit"]["acceptance_rounds"] = 2
+    data["closure_fit"]["acceptance_exponent"] = 16.0    # held far from what the replay chooses: a refit
     run_pipeline(load_preset(data), out=tmp_path / "rounds", dataset=out / "datasets" / "closure.csv",
                  echo=lambda m: None)
     training = json.loads((tmp_path / "rounds" / "models" / "training.json").read_text())
@@ -276,13 +277,14 @@ def test_acceptance_rounds_refit_until_the_replay_keeps_the_exponent_the_fit_hel
     assert 1 <= len(rounds) <= 3
     for before, after in zip(rounds, rounds[1:]):          # every refit held what the replay before it chose
         assert after["held"] == pytest.approx(before["selected"]) and before["held"] != before["selected"]
+    assert len(rounds) >= 2 and rounds[0]["held"] == 16.0
     last = rounds[-1]
     assert last["held"] == last["selected"] or len(rounds) == 3
     kept = training["closure_net"]["info"]["surface_acceptance_exponent"]
     assert kept == pytest.approx(last["held"])
-    if len(rounds) > 1:                                      # refitted: the net and the Cui form held it
-        assert training["closure_net"]["fit_settings"]["acceptance_exponent"] == pytest.approx(last["held"])
-        assert CuiClosure(tmp_path / "rounds" / "models" / "cui_parameters.json").surface_acceptance_exponent == \
-            pytest.approx(last["held"])
+    # refitted: the net and the Cui form held it
+    assert training["closure_net"]["fit_settings"]["acceptance_exponent"] == pytest.approx(last["held"])
+    assert CuiClosure(tmp_path / "rounds" / "models" / "cui_parameters.json").surface_acceptance_exponent == \
+        pytest.approx(last["held"])
     card = json.loads((tmp_path / "rounds" / "export" / "model_card.json").read_text())
     assert card["training"]["acceptance_rounds"] == rounds
