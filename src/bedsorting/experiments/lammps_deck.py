@@ -160,9 +160,25 @@ def box_commands(cfg: RunConfig, types: AtomTypes) -> list[str]:
     ] + pair_commands(cfg)
 
 
+def type_max_diameters(cfg: RunConfig, types: "AtomTypes | None" = None) -> list[float]:
+    """The largest diameter (m) of every atom type, 1 to ``types.count``: the gravel's upper
+    size bound, each fine class's upper edge (or the uniform fines' diameter)."""
+    types = types or AtomTypes.of_config(cfg)
+    gravel_hi = size_bounds(*cfg.size_distribution("gravel"))[1]
+    fines = list(types.fine_edges[1:]) if types.fine_edges else list(types.fine_diameters)
+    return [float(gravel_hi), *(float(d) for d in fines)]
+
+
 def pair_commands(cfg: RunConfig) -> list[str]:
-    """The contact law between grains (held by a restart file)."""
-    return ["pair_style granular", f"pair_coeff * * {granular_model(cfg)}"]
+    """The contact law between grains (held by a restart file), with every type pair's cutoff
+    given (the sum of the two types' largest radii, what pair granular derives from the atoms it
+    finds): LAMMPS then never derives a cutoff from the atoms present when a run starts, where a
+    type without atoms yet (fines not fed, or all removed) has no radius to derive it from."""
+    model = granular_model(cfg)
+    d = type_max_diameters(cfg)
+    return (["pair_style granular", f"pair_coeff * * {model}"]
+            + [f"pair_coeff {i + 1} {j + 1} {model} cutoff {lmp_number(0.5 * (d[i] + d[j]))}"
+               for i in range(len(d)) for j in range(i, len(d))])
 
 
 def wall_commands(cfg: RunConfig) -> list[str]:
