@@ -40,9 +40,9 @@ def main(argv=None) -> int:
     if (args.folder is None) == (args.dataset is None):
         ap.error("give a folder or --dataset")
     if args.dataset is not None:
-        from bedsorting.surrogate.pipeline import package_data_folder
+        from bedsorting.closure import default_dataset_path
 
-        data = package_data_folder() / "default_closure_dataset.csv" if args.dataset == "shipped" else Path(args.dataset)
+        data = default_dataset_path() if args.dataset == "shipped" else Path(args.dataset)
         runs = dataset_pulse_runs(data)
     else:
         data = args.folder / "datasets" / "closure.csv"

@@ -41,10 +41,10 @@ def shipped_configs() -> dict:
 
 def main(argv=None) -> int:
     from bedsorting.analysis.replay import bed_spread, dataset_pulse_runs, load_pulse_run, run_difference
+    from bedsorting.closure import default_dataset_path
     from bedsorting.experiments import run
     from bedsorting.io.files import sha256_file
     from bedsorting.surrogate.datasets import TabularDataset
-    from bedsorting.surrogate.pipeline import package_data_folder
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", nargs="+", required=True,
@@ -53,8 +53,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("runs/dt-against-data"))
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
-    data = package_data_folder() / "default_closure_dataset.csv"
-    ds = TabularDataset.load(data)
+    ds = TabularDataset.load(default_dataset_path())
     shipped = {r.name: r for r in dataset_pulse_runs(ds)}
     names = sorted({n for pat in args.runs for n in fnmatch.filter(shipped, pat)})
     if not names:

@@ -205,9 +205,9 @@ def dataset_pulse_runs(dataset=None, which: str = "all") -> list[PulseRun]:
     from bedsorting.surrogate.datasets import TabularDataset
 
     if dataset is None:
-        from importlib.resources import files
+        from bedsorting.closure import default_dataset_path
 
-        dataset = Path(str(files("bedsorting.closure") / "data" / "default_closure_dataset.csv"))
+        dataset = default_dataset_path()
     if not isinstance(dataset, TabularDataset):
         dataset = TabularDataset.load(dataset)
     needed = ("size_ratio", "gravel_porosity", "fine_porosity", "gravel_gsd_sigma", "fine_gsd_sigma",

@@ -76,9 +76,9 @@ def _install_target(args):
 def _dataset(value):
     if value != "shipped":
         return value
-    from bedsorting.surrogate.pipeline import package_data_folder
+    from bedsorting.closure import default_dataset_path
 
-    return package_data_folder() / "default_closure_dataset.csv"
+    return default_dataset_path()
 
 
 def _run(args) -> int:

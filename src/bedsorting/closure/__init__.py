@@ -22,14 +22,20 @@ from bedsorting.closure.onnx_backend import OnnxClosure
 
 __all__ = ["CONTRACT_VERSION", "INPUT_NAMES", "OUTPUT_NAMES", "INPUTS", "OUTPUTS", "Closure",
            "BaseClosure", "CuiClosure", "OnnxClosure", "check_inputs", "load_closure",
-           "default_model_path", "physics"]
+           "default_model_path", "default_dataset_path", "physics"]
 
 DEFAULT_MODEL_NAME = "default_closure.onnx"
+DEFAULT_DATASET_NAME = "default_closure_dataset.csv"
 
 
 def default_model_path() -> Path:
     """Where the shipped ONNX closure lives (it may not exist yet)."""
     return Path(str(resources.files("bedsorting.closure") / "data" / DEFAULT_MODEL_NAME))
+
+
+def default_dataset_path() -> Path:
+    """The shipped closure's data set (one row per settled DEM pulse; its JSON sidecar beside it)."""
+    return default_model_path().with_name(DEFAULT_DATASET_NAME)
 
 
 def load_closure(spec=None, **kwargs) -> Closure:

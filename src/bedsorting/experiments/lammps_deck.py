@@ -160,10 +160,10 @@ def box_commands(cfg: RunConfig, types: AtomTypes) -> list[str]:
     ] + pair_commands(cfg)
 
 
-def type_max_diameters(cfg: RunConfig, types: "AtomTypes | None" = None) -> list[float]:
-    """The largest diameter (m) of every atom type, 1 to ``types.count``: the gravel's upper
-    size bound, each fine class's upper edge (or the uniform fines' diameter)."""
-    types = types or AtomTypes.of_config(cfg)
+def type_max_diameters(cfg: RunConfig) -> list[float]:
+    """The largest diameter (m) of every atom type of ``cfg`` (:class:`AtomTypes`), 1 to its count:
+    the gravel's upper size bound, each fine class's upper edge (or the uniform fines' diameter)."""
+    types = AtomTypes.of_config(cfg)
     gravel_hi = size_bounds(*cfg.size_distribution("gravel"))[1]
     fines = list(types.fine_edges[1:]) if types.fine_edges else list(types.fine_diameters)
     return [float(gravel_hi), *(float(d) for d in fines)]

@@ -259,11 +259,10 @@ def train_models(ctx: PipelineContext, inputs: dict) -> StageResult:
                                                                    builder.valid_ranges is None else info)
 
     digest_csv = data["info"]["sha256"]["closure.csv"]
-    rounds = _acceptance_rounds(ctx, closure, model, result, info, ranges, digest_csv, data["info"]["dem_config_hash"])
+    rounds, selection, (model, result, info) = _acceptance_rounds(ctx, closure, (model, result, info), ranges,
+                                                                  digest_csv, data["info"]["dem_config_hash"])
     preset = ctx.preset
-    if rounds:
-        model, result, info = rounds[-1].pop("fit")
-        # the Cui form is fitted with the exponent the rounds held last
+    if rounds:      # the Cui form is fitted with the exponent the rounds held last
         preset = preset.replace({"closure_fit.acceptance_exponent": rounds[-1]["held"]})
     outputs = [fits.save_closure_net(models / "closure_net.pt", model, info)]
     valid_ranges = ranges(info)
@@ -277,7 +276,8 @@ def train_models(ctx: PipelineContext, inputs: dict) -> StageResult:
     sections, section_files = fits.fit_section_networks(section_sets, ctx.preset, models / "sections")
     t_settings, fit_settings = fits.closure_settings(preset)
     record = {"closure_net": {"training": result.to_dict(), "info": info, "settings": t_settings.to_dict(),
-                              "fit_settings": fit_settings, "acceptance_rounds": rounds}, "measured_ranges": measured,
+                              "fit_settings": fit_settings, "acceptance_rounds": rounds,
+                              "acceptance_exponent_selection": selection}, "measured_ranges": measured,
               "valid_ranges_rule": builder.valid_ranges_rule or fits.VALID_RANGES_RULE, "cui_fit": cui_report,
               "closure_metrics": metrics,
               "valid_ranges": valid_ranges, "sections": sections}
@@ -287,12 +287,13 @@ def train_models(ctx: PipelineContext, inputs: dict) -> StageResult:
     return StageResult(outputs + [models / "cui_parameters.json", models / "training.json"] + section_files)
 
 
-def _acceptance_rounds(ctx, closure, model, result, info, ranges, digest_csv, dem_hash) -> list:
+def _acceptance_rounds(ctx, closure, fit_result, ranges, digest_csv, dem_hash) -> tuple:
     """``closure_fit.acceptance_rounds``: while the free-running replay of the training runs
     (:func:`~bedsorting.analysis.replay.select_acceptance_exponent`) chooses another surface
     acceptance exponent than the fit held, refit with that one held; at most that many refits.
-    Returns one entry per replay (the last holds ``"fit"``, the ``(model, result, info)`` to keep);
-    none when the key is 0, or the fit has no exponent, or no training run is a pulse run."""
+    Returns ``(rounds, selection, (model, result, info))``: one entry per replay, the last replay's
+    selection (the export stage's, of the same net) and the fit to keep; ``([], None, fit_result)``
+    when the key is 0, or the fit has no exponent, or no training run is a pulse run."""
     import tempfile
 
     from bedsorting.analysis.replay import select_acceptance_exponent
@@ -300,10 +301,11 @@ def _acceptance_rounds(ctx, closure, model, result, info, ranges, digest_csv, de
     from bedsorting.surrogate import fits
     from bedsorting.surrogate.export import closure_metadata, export_closure_onnx
 
+    model, result, info = fit_result
     limit = ctx.preset.table("closure_fit").get("acceptance_rounds", 0)
     runs = _pulse_runs(closure, "train")
     if not limit or not runs or not math.isfinite(info.get("surface_acceptance_exponent") or math.inf):
-        return []
+        return [], None, fit_result
     training, fit = fits.closure_settings(ctx.preset)
     history = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -317,8 +319,7 @@ def _acceptance_rounds(ctx, closure, model, result, info, ranges, digest_csv, de
                      f"of {len(runs)} training runs chooses {sel['selected']:g} (mean worst pulse "
                      f"{history[-1]['worst_pulse']:.3f})")
             if sel["selected"] == sel["fitted"] or len(history) > limit:
-                history[-1]["fit"] = (model, result, info)
-                return history
+                return history, sel, (model, result, info)
             model, result, info = ctx.preset.builder.fit(closure, {**fit, "acceptance_exponent": sel["selected"]},
                                                          training)
 
@@ -371,12 +372,14 @@ def export_closure(ctx: PipelineContext, inputs: dict) -> StageResult:
     # kappa by the free-running replay of the training runs (analysis.replay.select_acceptance_exponent):
     # the pulse fit sets it teacher-forced, on the DEM's state, which lies past the closure's
     # beta_sat wherever a bed holds more than the mean
-    selection = None
-    pulse_runs = _pulse_runs(closure, "train")
+    # (the train stage's acceptance rounds already replayed this net: their last selection is it)
+    selection = training["closure_net"].get("acceptance_exponent_selection")
+    pulse_runs = [] if selection else _pulse_runs(closure, "train")
     if pulse_runs and math.isfinite(training["closure_net"]["info"].get("surface_acceptance_exponent") or math.inf):
         from bedsorting.analysis.replay import select_acceptance_exponent
 
         selection = select_acceptance_exponent(OnnxClosure(onnx_path), pulse_runs)
+    if selection:
         ctx.echo(f"stage export: surface acceptance exponent {selection['selected']:g} (fitted "
                  f"{selection['fitted']:.3g}) by the replay of {selection['runs']} training runs: mean worst pulse "
                  + ", ".join(f"{e['kappa']:.3g}: {e['worst_pulse']:.3f}" for e in selection["scan"]))
@@ -406,14 +409,15 @@ def write_report(ctx: PipelineContext, inputs: dict) -> StageResult:
     from bedsorting.surrogate import report
 
     out = ctx.out
-    training = json.loads((out / "models" / "training.json").read_text(encoding="utf-8"))
-    replays, files = _replay_held_out(ctx, inputs, out / "report")
-    if replays:
-        training = {**training, "replay": replays}
     from bedsorting.analysis.replay import bed_spread
     from bedsorting.surrogate.datasets import TabularDataset
 
-    spreads = bed_spread(_pulse_runs(TabularDataset.load(out / "datasets" / "closure.csv"), "train"))
+    training = json.loads((out / "models" / "training.json").read_text(encoding="utf-8"))
+    closure = TabularDataset.load(out / "datasets" / "closure.csv")
+    replays, files = _replay_held_out(ctx, _pulse_runs(closure, "test"), out / "report")
+    if replays:
+        training = {**training, "replay": replays}
+    spreads = bed_spread(_pulse_runs(closure, "train"))
     if spreads:   # the floor of the replay figures: the training runs' grains on other beds
         training = {**training, "bed_spread": [{k: v for k, v in s.summary().items() if k != "runs"}
                                                for s in spreads]}
@@ -422,16 +426,14 @@ def write_report(ctx: PipelineContext, inputs: dict) -> StageResult:
                                                    out / "models" / "cui_parameters.json"))
 
 
-def _replay_held_out(ctx: PipelineContext, inputs: dict, folder: Path) -> tuple[list, list]:
-    """The held-out pulse runs replayed in the component with the exported closure and the
-    fitted Cui form (``bedsorting replay``); their summaries and the figure (none for data
-    sets of other builders)."""
+def _replay_held_out(ctx: PipelineContext, held: list, folder: Path) -> tuple[list, list]:
+    """The held-out pulse runs ``held`` replayed in the component with the exported closure and
+    the fitted Cui form (``bedsorting replay``); their summaries and the figure (none without
+    such runs: data sets of other builders)."""
     from bedsorting.analysis.replay import replay, replay_figure
     from bedsorting.closure import CuiClosure, OnnxClosure
     from bedsorting.io.files import atomic_path
-    from bedsorting.surrogate.datasets import TabularDataset
 
-    held = _pulse_runs(TabularDataset.load(ctx.out / "datasets" / "closure.csv"), "test")
     if not held:
         return [], []
     net, cui = OnnxClosure(ctx.out / "export" / "closure.onnx"), CuiClosure(ctx.out / "models" / "cui_parameters.json")
