@@ -406,3 +406,27 @@ def test_free_sifting_edge_blends_below_the_data_in_both_evaluation_paths(chunk_
     assert np.all(got["zeta_surface"][s <= 0.1] == 0.0) and np.all(got["zeta_surface"][s >= 0.15] > 0)
     with pytest.raises(ValueError, match="free_sifting_edge"):
         CuiClosure(dict(p, free_sifting_edge=0.0))
+
+
+def test_free_sifting_ratio_moves_the_free_sifting_point_below_the_paper_s():
+    """A file's ``free_sifting_ratio`` r replaces the paper's 0.1: with edge 0.1 and r 0.05 the
+    weight at d/D 0.07 is ln(0.07 / 0.05) / ln(0.1 / 0.05) = 0.48543 (by hand), the closure's own
+    values at 0.1, free sifting at and below 0.05; refused outside (0, 1]."""
+    p = copy.deepcopy(CuiClosure().parameters)
+    for key in ("free_sifting_edge", "free_sifting_ratio"):
+        p.pop(key, None)
+    plain = CuiClosure(copy.deepcopy(p))
+    assert plain.free_sifting_ratio == physics.FREE_SIFTING_THROAT_RATIO == 0.1
+    clo = CuiClosure(dict(p, free_sifting_edge=0.1, free_sifting_ratio=0.05))
+    assert clo.free_sifting_ratio == 0.05
+    s = np.array([0.04, 0.05, 0.07, 0.1, 0.2])
+    x = dict(size_ratio=s, gravel_porosity=0.41, fine_porosity=0.4, out_of_range="clip")
+    got, own = clo.evaluate(**x), plain.evaluate(**x)
+    w = np.array([0.0, 0.0, 0.485426827170242, 1.0, 1.0])
+    full = (1 - 0.4) * 0.41 / (1 - 0.4 * 0.41)               # Eq. 3 at f_n = 1
+    np.testing.assert_allclose(got["zeta_surface"], w * own["zeta_surface"], rtol=1e-12)
+    np.testing.assert_allclose(got["beta_sat_subsurface"], w * own["beta_sat_subsurface"] + (1 - w) * full,
+                               rtol=1e-12)
+    for bad in (0.0, 1.5, "x"):
+        with pytest.raises(ValueError, match="free_sifting_ratio"):
+            CuiClosure(dict(p, free_sifting_edge=0.1, free_sifting_ratio=bad))

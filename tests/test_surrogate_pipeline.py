@@ -288,3 +288,33 @@ def test_acceptance_rounds_refit_until_the_replay_keeps_the_exponent_the_fit_hel
         pytest.approx(last["held"])
     card = json.loads((tmp_path / "rounds" / "export" / "model_card.json").read_text())
     assert card["training"]["acceptance_rounds"] == rounds
+
+
+def test_add_runs_appends_a_run_folder_s_pulses_to_the_data_set_it_starts_from(tiny, tmp_path):
+    """``bedsorting pipeline --from-dataset CSV --add-runs RUN_DIR``: the data set without its last
+    run, grown by that run's folder, holds that run's rows again (as a training run)."""
+    from bedsorting.cli import main
+
+    out, _, _ = tiny
+    full = TabularDataset.load(out / "datasets" / "closure.csv")
+    last = full.groups[-1]
+    base = full.subset(full.groups != last)
+    base.metadata = {**full.metadata, "runs": {k: v for k, v in full.metadata["runs"].items() if k != last},
+                     "test_runs": [r for r in full.metadata["test_runs"] if r != last],
+                     "run_folders": [f for f in full.metadata["run_folders"] if not f.endswith(last)]}
+    folder = next(out / f for f in full.metadata["run_folders"] if f.endswith(last))
+    data = load_preset("tiny").to_dict()
+    data["sections"]["enabled"] = False
+    preset = tmp_path / "tiny-nosections.toml"
+    preset.write_text(load_preset(data).to_toml())
+    args = ["pipeline", "--preset", str(preset), "--from-dataset", str(base.save(tmp_path / "base")),
+            "--out", str(tmp_path / "grown"), "--until", "datasets"]
+    with pytest.raises(SystemExit, match="give --from-dataset"):
+        main(["pipeline", "--preset", str(preset), "--add-runs", str(folder)])
+    assert main(args + ["--add-runs", str(folder)]) == 0
+    grown = TabularDataset.load(tmp_path / "grown" / "datasets" / "closure.csv")
+    assert grown.n_rows == full.n_rows and grown.groups[-1] == last
+    mine = grown.groups == last
+    np.testing.assert_array_equal(grown.inputs[mine], full.inputs[full.groups == last])
+    np.testing.assert_array_equal(grown.targets[mine], full.targets[full.groups == last])
+    assert not grown.is_test[mine].any() and grown.metadata["runs"][last] == full.metadata["runs"][last]

@@ -311,3 +311,22 @@ def test_the_report_shows_the_bed_to_bed_floor():
     text = metrics_text(training)
     assert "## The floor of these figures" in text
     assert "| 0.3 | 1 | 1 | 6 | 0.100 / 0.200 / 0.300 | 0.100 / 0.200 / 0.300 | 0.100 / 0.200 / 0.300 |" in text
+
+
+def test_a_data_set_extended_by_new_runs_equals_one_built_from_all_of_them(tmp_path):
+    """extend_pulse_dataset: the rows and runs of a data set built from the old runs' folders plus
+    the new ones, in that order (so the shipped data set can grow although its folders are gone);
+    a run it already holds is refused."""
+    from bedsorting.surrogate.pulse_data import extend_pulse_dataset
+
+    v = 2e-7
+    a = write_run(tmp_path / "a", 0.2, component_changes("cui", 0.2, 6), bed="a" * 64)
+    b = write_run(tmp_path / "b", 0.3, [(0.9 * v, 0.1 * v, 0.0)] * 5 + [(0.2 * v, 0.0, 0.8 * v)] * 3, bed="b" * 64)
+    c = write_run(tmp_path / "c", 0.25, [(0.6 * v, 0.4 * v, 0.0)] * 4 + [(0.1 * v, 0.0, 0.9 * v)] * 3, bed="c" * 64)
+    settings = PulseDataSettings(fine_porosity=P_F)
+    whole = build_pulse_dataset([a, b, c], settings, test_runs=["b", "c"])
+    grown = extend_pulse_dataset(build_pulse_dataset([a, b], settings, test_runs=["b"]), [c], test_runs=["c"])
+    assert grown.to_csv_text() == whole.to_csv_text()
+    assert grown.metadata["runs"] == whole.metadata["runs"] and grown.metadata["test_runs"] == ["b", "c"]
+    with pytest.raises(ValueError, match=r"already holds runs \['b'\]"):
+        extend_pulse_dataset(whole, [b])

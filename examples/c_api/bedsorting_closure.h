@@ -20,7 +20,8 @@
  * surface's passage with g = ln(e2 / t) / ln(e2 / e1) clipped to [0, 1], zeta_surface ->
  * zeta_surface / g (+inf where g = 0: no fine passes the surface), t the throat ratio d85/D15 =
  * size_ratio (sigma_f sigma_g)^1.0364; and "bedsorting.free_sifting_edge": below that throat
- * ratio blend toward free sifting with w = ln(t / 0.1) / ln(edge / 0.1) clipped to [0, 1]:
+ * ratio blend toward free sifting with w = ln(t / r) / ln(edge / r) clipped to [0, 1], r the
+ * free-sifting ratio "bedsorting.free_sifting_ratio" (absent: 0.1):
  * zeta -> w zeta (0 where w = 0), beta_sat -> w beta_sat + (1 - w) (1 - p_f) p_g / (1 - p_f p_g)
  * (docs/design.md section 2).
  *

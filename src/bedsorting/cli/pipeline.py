@@ -3,7 +3,7 @@
 ::
 
     bedsorting pipeline [--preset NAME|FILE.toml] [--out DIR] [--scheduler ADDRESS] [--workers N]
-                        [--until STAGE] [--install [DIR]] [--from-dataset [CSV]]
+                        [--until STAGE] [--install [DIR]] [--from-dataset [CSV] [--add-runs RUN_DIR ...]]
     bedsorting pipeline --presets | --keys | --show [--preset NAME|FILE.toml]
 
 Stages (each skipped when its settings and the content of its inputs are unchanged and its
@@ -15,7 +15,8 @@ CuiClosure least-squares fit, 12 section FNNs), ``export`` (ONNX + model card), 
 
 ``--from-dataset [CSV]`` starts from a closure data set instead of the DEM sweeps (without a
 value: the shipped closure's, ``default_closure_dataset.csv``): the preset's training, export
-and report on those rows, in about a minute.
+and report on those rows, in about a minute; ``--add-runs RUN_DIR ...`` appends the settled
+pulses of more pulse runs (yours) to those rows first, as training runs.
 
 ``--install`` copies the exported model, its card, the closure data set and the fitted
 CuiClosure parameters into the package's closure data folder (then
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 
 _PACKAGE = "the package's closure data folder"
 
@@ -54,6 +56,9 @@ def register(subparsers) -> None:
                         help="start from a closure data set (a pipeline's datasets/closure.csv; without a value: the "
                              "shipped closure's) instead of the preset's DEM sweeps: train, export and report in a "
                              "minute")
+    parser.add_argument("--add-runs", nargs="+", default=None, metavar="RUN_DIR",
+                        help="with --from-dataset: append the settled pulses of these pulse-run folders (ours, or "
+                             "LAMMPS runs read as ours) to the data set as training runs before training")
     parser.add_argument("--presets", action="store_true", help="list the shipped presets and exit")
     parser.add_argument("--keys", action="store_true", help="print every preset key (type, default, range) and exit")
     parser.add_argument("--show", action="store_true", help="print the resolved --preset (TOML) and exit")
@@ -81,6 +86,19 @@ def _dataset(value):
     return default_dataset_path()
 
 
+def _added_runs(dataset, folders, tmp: str):
+    """The closure data set ``dataset`` with the pulses of the run folders ``folders`` appended
+    (:func:`~bedsorting.surrogate.pulse_data.extend_pulse_dataset`), saved in ``tmp``."""
+    from bedsorting.surrogate.datasets import TabularDataset
+    from bedsorting.surrogate.pulse_data import extend_pulse_dataset
+
+    base = TabularDataset.load(dataset)
+    grown = extend_pulse_dataset(base, folders)
+    print(f"--add-runs: {grown.n_rows - base.n_rows} pulses of {len(folders)} runs appended to {dataset} "
+          f"({grown.n_rows} rows)")
+    return grown.save(tmp)
+
+
 def _run(args) -> int:
     from bedsorting.surrogate import preset as presets
 
@@ -98,9 +116,15 @@ def _run(args) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.add_runs and args.from_dataset is None:
+        raise SystemExit("bedsorting pipeline: --add-runs extends a closure data set: give --from-dataset [CSV] too")
     try:
-        run_pipeline(args.preset, out=args.out, scheduler=args.scheduler, workers=args.workers,
-                     install=_install_target(args), until=args.until, dataset=_dataset(args.from_dataset))
+        with tempfile.TemporaryDirectory() as tmp:
+            dataset = _dataset(args.from_dataset)
+            if args.add_runs:
+                dataset = _added_runs(dataset, args.add_runs, tmp)
+            run_pipeline(args.preset, out=args.out, scheduler=args.scheduler, workers=args.workers,
+                         install=_install_target(args), until=args.until, dataset=dataset)
     except KeyboardInterrupt:
         print("bedsorting pipeline: interrupted; run the same command again to go on (completed stages and "
               "DEM runs are kept, stopped runs resume from their checkpoints)", file=sys.stderr)

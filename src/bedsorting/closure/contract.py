@@ -118,6 +118,15 @@ def check_free_sifting_edge(value, where: str) -> float:
     return edge
 
 
+def check_free_sifting_ratio(value, where: str) -> float:
+    """The throat ratio at which a closure reaches free sifting (``free_sifting_ratio``): a number
+    in (0, 1]."""
+    ratio = _number("free_sifting_ratio", value, where, "(0, 1]")
+    if not 0.0 < ratio <= 1.0:
+        raise ValueError(f"{where}: free_sifting_ratio {ratio!r} is invalid; valid: (0, 1] (a throat ratio d85/D15)")
+    return ratio
+
+
 def check_entry_edges(entry, no_entry, where: str) -> tuple[float, float]:
     """``entry_edge`` and ``no_entry_edge`` of a closure file: throat ratios with
     ``0 < entry_edge < no_entry_edge <= 1``."""
@@ -131,7 +140,8 @@ def check_entry_edges(entry, no_entry, where: str) -> tuple[float, float]:
 
 #: The closure constants a model file may carry beside its graph or coefficients (ONNX metadata
 #: ``bedsorting.<key>``, Cui JSON keys), read by :meth:`BaseClosure._read_constants`.
-CONSTANT_KEYS = ("surface_acceptance_exponent", "free_sifting_edge", "entry_edge", "no_entry_edge")
+CONSTANT_KEYS = ("surface_acceptance_exponent", "free_sifting_edge", "free_sifting_ratio", "entry_edge",
+                 "no_entry_edge")
 
 
 def check_inputs(inputs: Mapping[str, object], valid_ranges: Mapping[str, tuple[float, float]],
@@ -325,9 +335,12 @@ class BaseClosure:
     #: (:func:`~bedsorting.closure.physics.surface_acceptance`); ``inf``: the hard cap
     surface_acceptance_exponent: float = float("inf")
     #: the smallest throat ratio d85/D15 of the closure's data: below it the outputs go toward
-    #: free sifting, reached at :data:`~bedsorting.closure.physics.FREE_SIFTING_THROAT_RATIO`
-    #: (:meth:`_beyond_the_data`); 0: off (the closure's own values everywhere)
+    #: free sifting, reached at :attr:`free_sifting_ratio` (:meth:`_beyond_the_data`); 0: off
+    #: (the closure's own values everywhere)
     free_sifting_edge: float = 0.0
+    #: the throat ratio at and below which the fines sift freely (file key ``free_sifting_ratio``;
+    #: absent: :data:`~bedsorting.closure.physics.FREE_SIFTING_THROAT_RATIO`, the paper's 0.1)
+    free_sifting_ratio: float = physics.FREE_SIFTING_THROAT_RATIO
     #: the largest throat ratio at which the closure's data put fines below the surface, and the
     #: smallest above it where none entered: between them the surface's passage falls to 0
     #: (:meth:`_beyond_the_data`, :func:`~bedsorting.closure.physics.toward_no_entry`);
@@ -422,15 +435,18 @@ class BaseClosure:
 
     def _read_constants(self, lookup, where: str) -> None:
         """The closure constants its file may carry (``lookup(key)``: the value or None):
-        ``surface_acceptance_exponent``, ``free_sifting_edge``, ``entry_edge`` with
-        ``no_entry_edge``, checked; absent keys keep the class defaults (the hard cap; no blend;
-        no gate)."""
+        ``surface_acceptance_exponent``, ``free_sifting_edge``, ``free_sifting_ratio``,
+        ``entry_edge`` with ``no_entry_edge``, checked; absent keys keep the class defaults (the
+        hard cap; no blend; free sifting at the paper's 0.1; no gate)."""
         kappa = lookup("surface_acceptance_exponent")
         if kappa is not None:
             self.surface_acceptance_exponent = check_acceptance_exponent(kappa, where)
         edge = lookup("free_sifting_edge")
         if edge is not None:
             self.free_sifting_edge = check_free_sifting_edge(edge, where)
+        ratio = lookup("free_sifting_ratio")
+        if ratio is not None:
+            self.free_sifting_ratio = check_free_sifting_ratio(ratio, where)
         entry, no_entry = lookup("entry_edge"), lookup("no_entry_edge")
         if (entry is None) != (no_entry is None):
             raise ValueError(f"{where}: entry_edge and no_entry_edge come together; only one is given")
@@ -443,8 +459,8 @@ class BaseClosure:
         (the smallest throat ratio of the closure's data) blend
         ``res`` (1-D or 0-d flat arrays, written in place) toward free sifting
         (:func:`~bedsorting.closure.physics.free_sifting_weight`, ``toward_free_sifting``):
-        the closure's edge values at its data's edge, free sifting at d85/D15 = 0.1, where the
-        paper found the size ratio's effect no longer significant (docs/design.md section 2)."""
+        the closure's edge values at its data's edge, free sifting at :attr:`free_sifting_ratio`
+        (the paper's d85/D15 = 0.1 unless the file gives it; docs/design.md section 2)."""
         if not (self.free_sifting_edge > 0.0 or self.no_entry_edge > 0.0):
             return res
         t = physics.throat_ratio(inputs["size_ratio"], inputs["fine_gsd_sigma"], inputs["gravel_gsd_sigma"])
@@ -453,7 +469,7 @@ class BaseClosure:
             if not np.all(g == 1.0):
                 physics.toward_no_entry(res, g)
         if self.free_sifting_edge > 0.0:
-            w = physics.free_sifting_weight(t, self.free_sifting_edge)
+            w = physics.free_sifting_weight(t, self.free_sifting_edge, self.free_sifting_ratio)
             if not np.all(w == 1.0):
                 physics.toward_free_sifting(res, w, inputs["gravel_porosity"], inputs["fine_porosity"])
         return res

@@ -39,6 +39,7 @@ __all__ = [
     "surface_acceptance",
     "THROAT_Z85",
     "FREE_SIFTING_THROAT_RATIO",
+    "CLOG_FREE_THROAT_RATIO",
     "throat_ratio",
     "free_sifting_weight",
     "toward_free_sifting",
@@ -238,8 +239,17 @@ def surface_acceptance(fine_fraction, saturation_fraction, exponent, out=None):
 THROAT_Z85 = 1.0364333894937898
 #: The throat ratio d85/D15 at and below which fines sift freely through the gravel's throats:
 #: the paper found the size ratio's effect "not significant when it was smaller than 0.1"
-#: (uniform sizes, where d85/D15 is d/D)
+#: (uniform sizes, where d85/D15 is d/D); the free-sifting point of a closure file without
+#: ``free_sifting_ratio``
 FREE_SIFTING_THROAT_RATIO = 0.1
+#: The throat ratio d85/D15 at which fines in suspension no longer clog a gravel's throats, the
+#: free-sifting point of closures whose DEM data reach d/D 0.1 (``free_sifting_ratio``;
+#: docs/design.md section 2): the narrowest throat of a packing of uniform spheres,
+#: ``(2/sqrt(3) - 1) D = 0.155 D``, three fines wide, above which a suspension flows through a
+#: constriction without clogging (neck-to-particle ratio about 3: Marin et al. 2018, Phys. Rev. E
+#: 97, 021102; frictional dry grains need about 5, Zuriguel et al. 2005, i.e. 0.031: this is the
+#: upper end).  Not DEM data: the closure-saturation runs at d/D 0.1 still trap in the surface.
+CLOG_FREE_THROAT_RATIO = 0.05
 
 
 def throat_ratio(size_ratio, fine_gsd_sigma=1.0, gravel_gsd_sigma=1.0):

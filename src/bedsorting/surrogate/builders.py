@@ -238,13 +238,34 @@ PULSE_FIT_KEYS = (
        "runs chooses (analysis.replay.select_acceptance_exponent), until it chooses the one the fit held: at most "
        "this many refits (0: none; the export stage still chooses, and its choice then may differ from what "
        "the coefficient functions were fitted with).", lo=0),
+    _k("closure_fit", "free_sifting_ratio", float, 0.0, "Throat ratio d85/D15 at which the closure reaches free "
+       "sifting below its data's edge (the file's free_sifting_ratio; docs/design.md section 2); 0: not written, "
+       "the contract's 0.1 (physics.FREE_SIFTING_THROAT_RATIO). Needed below 0.1 when the data reach d/D 0.1.",
+       lo=0.0, hi=1.0),
 )
+
+
+#: ``[closure_fit]`` keys that are not :class:`~.pulse_training.PulseFitSettings` fields
+_FILE_KEYS = ("acceptance_rounds", "free_sifting_ratio")
+
+
+def _free_sifting_keys(fit: Mapping[str, Any], dataset) -> dict:
+    """``free_sifting_edge`` of the data and, where the preset sets one, ``free_sifting_ratio``;
+    refused where the data's edge does not lie above the ratio (no blend would remain)."""
+    keys = {"free_sifting_edge": free_sifting_edge(dataset)}
+    ratio = fit.get("free_sifting_ratio") or 0.0
+    if ratio > 0.0:
+        if not ratio < keys["free_sifting_edge"]:
+            raise ValueError(f"closure_fit.free_sifting_ratio {ratio!r} is invalid for this data set: valid: below "
+                             f"its smallest training throat ratio {keys['free_sifting_edge']:.6g}")
+        keys["free_sifting_ratio"] = float(ratio)
+    return keys
 
 
 def _pulse_fit_settings(fit: Mapping[str, Any]):
     from bedsorting.surrogate.pulse_training import PulseFitSettings
 
-    fit = {k: v for k, v in fit.items() if k != "acceptance_rounds"}      # the pipeline's, not the fit's
+    fit = {k: v for k, v in fit.items() if k not in _FILE_KEYS}      # the pipeline's and the file's, not the fit's
     return PulseFitSettings(**{**fit, "hidden": tuple(fit["hidden"]), "features": tuple(fit["features"])})
 
 
@@ -286,7 +307,7 @@ def fit_on_pulses(dataset, fit: Mapping[str, Any], training):
             "feature_std": model.feature_std.tolist(), "zeta_scale": float(model.zeta_scale),
             "feature_bounds": [model.feature_lo.tolist(), model.feature_hi.tolist()],
             "surface_acceptance_exponent": float(model.acceptance_exponent.detach()),
-            "free_sifting_edge": free_sifting_edge(dataset),
+            **_free_sifting_keys(fit, dataset),
             **entry_edge_keys(model),
             "training_rows": int((~dataset.is_test & ~val).sum()), "validation_rows": int(val.sum()),
             "validation_runs": sorted({str(g) for g in dataset.groups[val]})}
@@ -344,7 +365,7 @@ def fit_cui_on_pulses(dataset, preset, valid_ranges, data_sha256: str, dem_confi
     params = model.parameters_json(valid_ranges, provenance, {"training_data_sha256": data_sha256,
                                                               "dem_config_hash": dem_config_hash,
                                                               "best_step": result.best_step})
-    params["free_sifting_edge"] = free_sifting_edge(dataset)
+    params.update(_free_sifting_keys(fit, dataset))
     params.update(entry_edge_keys(model))
     return params, {"wall_time_s": time.perf_counter() - t0, "best_validation_loss": result.best_validation_loss,
                     "steps": result.steps}

@@ -52,7 +52,7 @@ import numpy as np
 from bedsorting.closure.contract import INPUTS
 from bedsorting.surrogate.datasets import Column, TabularDataset
 
-__all__ = ["PulseDataSettings", "pulse_rows", "build_pulse_dataset", "TARGET_COLUMNS",
+__all__ = ["PulseDataSettings", "pulse_rows", "build_pulse_dataset", "extend_pulse_dataset", "TARGET_COLUMNS",
            "INPUT_COLUMNS"]
 
 INPUT_COLUMNS = tuple(Column(q.name, q.units, q.meaning) for q in INPUTS)
@@ -170,3 +170,30 @@ def build_pulse_dataset(folders, settings: PulseDataSettings | None = None, test
                           metadata={"builder": "bedsorting.surrogate.pulse_data", "settings": settings.to_dict(),
                                     "runs": runs, "test_runs": sorted(test_runs),
                                     "notes": "one row per settled pulse"})
+
+
+def extend_pulse_dataset(dataset, folders, test_runs=(), names=None) -> TabularDataset:
+    """``dataset`` (a closure data set of :func:`build_pulse_dataset`) with the pulses of the runs
+    in ``folders`` appended, read with the data set's own settings: the rows
+    ``build_pulse_dataset`` gives for the old runs' folders followed by these, so a data set whose
+    run folders are gone grows by new runs as if it had been built from all of them (its
+    ``run_folders`` get ``names``, default the folders as given). ``test_runs``: names of the new
+    folders that are held out. Refused: a data set of another builder, or a run it already holds."""
+    if dataset.metadata.get("builder") != "bedsorting.surrogate.pulse_data":
+        raise ValueError(f"extend_pulse_dataset: data set {dataset.name!r} was not built from pulse runs "
+                         f"(builder {dataset.metadata.get('builder')!r})")
+    folders = [Path(f) for f in folders]
+    held = sorted({f.name for f in folders} & set(dataset.metadata.get("runs", {})))
+    if held:
+        raise ValueError(f"extend_pulse_dataset: data set {dataset.name!r} already holds runs {held}")
+    settings = PulseDataSettings(**dataset.metadata["settings"])
+    new = build_pulse_dataset(folders, settings, test_runs=test_runs, name=dataset.name)
+    metadata = dict(dataset.metadata)
+    metadata["runs"] = {**dataset.metadata["runs"], **new.metadata["runs"]}
+    metadata["test_runs"] = sorted([*dataset.metadata.get("test_runs", []), *test_runs])
+    if "run_folders" in dataset.metadata:
+        metadata["run_folders"] = [*dataset.metadata["run_folders"], *(names or [str(f) for f in folders])]
+    return TabularDataset(name=dataset.name, inputs=np.vstack([dataset.inputs, new.inputs]),
+                          targets=np.vstack([dataset.targets, new.targets]), input_columns=dataset.input_columns,
+                          target_columns=dataset.target_columns, groups=np.concatenate([dataset.groups, new.groups]),
+                          is_test=np.concatenate([dataset.is_test, new.is_test]), metadata=metadata)
