@@ -75,7 +75,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     closure = load_closure(args.closure)
     edge = getattr(closure, "free_sifting_edge", 0.0)
-    print(f"closure: {closure!r}; free sifting below d85/D15 = {physics.FREE_SIFTING_THROAT_RATIO:g}, "
+    free = getattr(closure, "free_sifting_ratio", physics.FREE_SIFTING_THROAT_RATIO)
+    print(f"closure: {closure!r}; free sifting below d85/D15 = {free:g}, "
           f"blend from the data's edge {edge:.3g}" if edge else f"closure: {closure!r}")
     print(f"{'case':<24}{'d85/D15':>9}{'beta_a':>8}{'beta_s':>8}{'sub share':>10}  regime check")
     results = {}
