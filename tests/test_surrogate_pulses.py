@@ -330,3 +330,13 @@ def test_a_data_set_extended_by_new_runs_equals_one_built_from_all_of_them(tmp_p
     assert grown.metadata["runs"] == whole.metadata["runs"] and grown.metadata["test_runs"] == ["b", "c"]
     with pytest.raises(ValueError, match=r"already holds runs \['b'\]"):
         extend_pulse_dataset(whole, [b])
+    # a data set of runs (their folders gone) serves as well as the folders, its rows as they are
+    csv = build_pulse_dataset([c], settings, test_runs=["c"], name="other").save(tmp_path / "c-data")
+    again = extend_pulse_dataset(build_pulse_dataset([a, b], settings, test_runs=["b"]), [csv], test_runs=["c"])
+    assert again.to_csv_text() == whole.to_csv_text() and again.metadata["runs"] == whole.metadata["runs"]
+    as_training = extend_pulse_dataset(build_pulse_dataset([a, b], settings), [csv])
+    assert not as_training.is_test.any()
+    with pytest.raises(ValueError, match="built with settings"):
+        extend_pulse_dataset(build_pulse_dataset([a, b], PulseDataSettings(fine_porosity=0.3)), [csv])
+    with pytest.raises(ValueError, match=r"test runs \['b'\] are not among the new runs"):
+        extend_pulse_dataset(build_pulse_dataset([b], settings), [a], test_runs=["b"])

@@ -3,7 +3,7 @@
 ::
 
     bedsorting pipeline [--preset NAME|FILE.toml] [--out DIR] [--scheduler ADDRESS] [--workers N]
-                        [--until STAGE] [--install [DIR]] [--from-dataset [CSV] [--add-runs RUN_DIR ...]]
+                        [--until STAGE] [--install [DIR]] [--from-dataset [CSV] [--add-runs RUN_DIR|CSV ...]]
     bedsorting pipeline --presets | --keys | --show [--preset NAME|FILE.toml]
 
 Stages (each skipped when its settings and the content of its inputs are unchanged and its
@@ -15,8 +15,9 @@ CuiClosure least-squares fit, 12 section FNNs), ``export`` (ONNX + model card), 
 
 ``--from-dataset [CSV]`` starts from a closure data set instead of the DEM sweeps (without a
 value: the shipped closure's, ``default_closure_dataset.csv``): the preset's training, export
-and report on those rows, in about a minute; ``--add-runs RUN_DIR ...`` appends the settled
-pulses of more pulse runs (yours) to those rows first, as training runs.
+and report on those rows, in about a minute; ``--add-runs RUN_DIR|CSV ...`` appends the settled
+pulses of more pulse runs (run folders, or data sets of runs whose folders are gone) to those
+rows first, as training runs.
 
 ``--install`` copies the exported model, its card, the closure data set and the fitted
 CuiClosure parameters into the package's closure data folder (then
@@ -56,9 +57,10 @@ def register(subparsers) -> None:
                         help="start from a closure data set (a pipeline's datasets/closure.csv; without a value: the "
                              "shipped closure's) instead of the preset's DEM sweeps: train, export and report in a "
                              "minute")
-    parser.add_argument("--add-runs", nargs="+", default=None, metavar="RUN_DIR",
+    parser.add_argument("--add-runs", nargs="+", default=None, metavar="RUN_DIR|CSV",
                         help="with --from-dataset: append the settled pulses of these pulse-run folders (ours, or "
-                             "LAMMPS runs read as ours) to the data set as training runs before training")
+                             "LAMMPS runs read as ours) or closure data sets of pulse runs (e.g. docs/data/*.csv) "
+                             "to the data set as training runs before training")
     parser.add_argument("--presets", action="store_true", help="list the shipped presets and exit")
     parser.add_argument("--keys", action="store_true", help="print every preset key (type, default, range) and exit")
     parser.add_argument("--show", action="store_true", help="print the resolved --preset (TOML) and exit")
@@ -87,7 +89,7 @@ def _dataset(value):
 
 
 def _added_runs(dataset, folders, tmp: str):
-    """The closure data set ``dataset`` with the pulses of the run folders ``folders`` appended
+    """The closure data set ``dataset`` with the pulses of ``folders`` (run folders or data sets) appended
     (:func:`~bedsorting.surrogate.pulse_data.extend_pulse_dataset`), saved in ``tmp``."""
     from bedsorting.surrogate.datasets import TabularDataset
     from bedsorting.surrogate.pulse_data import extend_pulse_dataset

@@ -172,28 +172,54 @@ def build_pulse_dataset(folders, settings: PulseDataSettings | None = None, test
                                     "notes": "one row per settled pulse"})
 
 
-def extend_pulse_dataset(dataset, folders, test_runs=(), names=None) -> TabularDataset:
-    """``dataset`` (a closure data set of :func:`build_pulse_dataset`) with the pulses of the runs
-    in ``folders`` appended, read with the data set's own settings: the rows
-    ``build_pulse_dataset`` gives for the old runs' folders followed by these, so a data set whose
-    run folders are gone grows by new runs as if it had been built from all of them (its
-    ``run_folders`` get ``names``, default the folders as given). ``test_runs``: names of the new
-    folders that are held out. Refused: a data set of another builder, or a run it already holds."""
+
+def extend_pulse_dataset(dataset, sources, test_runs=(), names=None) -> TabularDataset:
+    """``dataset`` (a closure data set of :func:`build_pulse_dataset`) with the pulses of more runs
+    appended: ``sources`` are pulse-run folders (read with the data set's own settings) or closure
+    data sets of pulse runs (``.csv``, built with the same settings: their runs, rows as they are).
+    The result is what ``build_pulse_dataset`` gives for the old runs' folders followed by these, so
+    a data set whose run folders are gone grows by new runs as if it had been built from all of
+    them (its ``run_folders`` get ``names``, default the sources as given). ``test_runs``: names of
+    the new runs that are held out (the others are training runs, also those held out in a data
+    set given as a source). Refused: a data set of another builder or other settings, or a run
+    the data set already holds."""
+    from bedsorting.surrogate.datasets import TabularDataset as _Tab
+
     if dataset.metadata.get("builder") != "bedsorting.surrogate.pulse_data":
         raise ValueError(f"extend_pulse_dataset: data set {dataset.name!r} was not built from pulse runs "
                          f"(builder {dataset.metadata.get('builder')!r})")
-    folders = [Path(f) for f in folders]
-    held = sorted({f.name for f in folders} & set(dataset.metadata.get("runs", {})))
-    if held:
-        raise ValueError(f"extend_pulse_dataset: data set {dataset.name!r} already holds runs {held}")
     settings = PulseDataSettings(**dataset.metadata["settings"])
-    new = build_pulse_dataset(folders, settings, test_runs=test_runs, name=dataset.name)
+    parts, runs = [], dict(dataset.metadata["runs"])
+    for source in (Path(s) for s in sources):
+        if source.is_file() and source.suffix == ".csv":
+            part = _Tab.load(source)
+            if (part.metadata.get("builder") != "bedsorting.surrogate.pulse_data"
+                    or (part.input_names, part.target_names) != (dataset.input_names, dataset.target_names)):
+                raise ValueError(f"extend_pulse_dataset: {source} is not a closure data set of pulse runs with "
+                                 f"the columns of {dataset.name!r}")
+            theirs = PulseDataSettings(**part.metadata["settings"])
+            if theirs != settings:
+                raise ValueError(f"extend_pulse_dataset: {source} was built with settings {theirs.to_dict()}, "
+                                 f"{dataset.name!r} with {settings.to_dict()}")
+        else:
+            part = build_pulse_dataset([source], settings, name=dataset.name)
+        held = sorted(set(part.metadata["runs"]) & set(runs))
+        if held:
+            raise ValueError(f"extend_pulse_dataset: data set {dataset.name!r} already holds runs {held}")
+        runs.update(part.metadata["runs"])
+        parts.append(part)
+    groups = np.concatenate([dataset.groups, *(p.groups for p in parts)])
+    unknown = set(test_runs) - {str(g) for p in parts for g in p.groups}
+    if unknown:
+        raise ValueError(f"extend_pulse_dataset: test runs {sorted(unknown)} are not among the new runs")
+    new_groups = groups[dataset.n_rows:]
     metadata = dict(dataset.metadata)
-    metadata["runs"] = {**dataset.metadata["runs"], **new.metadata["runs"]}
+    metadata["runs"] = runs
     metadata["test_runs"] = sorted([*dataset.metadata.get("test_runs", []), *test_runs])
     if "run_folders" in dataset.metadata:
-        metadata["run_folders"] = [*dataset.metadata["run_folders"], *(names or [str(f) for f in folders])]
-    return TabularDataset(name=dataset.name, inputs=np.vstack([dataset.inputs, new.inputs]),
-                          targets=np.vstack([dataset.targets, new.targets]), input_columns=dataset.input_columns,
-                          target_columns=dataset.target_columns, groups=np.concatenate([dataset.groups, new.groups]),
-                          is_test=np.concatenate([dataset.is_test, new.is_test]), metadata=metadata)
+        metadata["run_folders"] = [*dataset.metadata["run_folders"], *(names or [str(s) for s in sources])]
+    return TabularDataset(name=dataset.name, inputs=np.vstack([dataset.inputs, *(p.inputs for p in parts)]),
+                          targets=np.vstack([dataset.targets, *(p.targets for p in parts)]),
+                          input_columns=dataset.input_columns, target_columns=dataset.target_columns, groups=groups,
+                          is_test=np.concatenate([dataset.is_test, np.isin(new_groups, list(test_runs))]),
+                          metadata=metadata)
