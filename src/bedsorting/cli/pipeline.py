@@ -96,7 +96,7 @@ def _added_runs(dataset, folders, tmp: str):
 
     base = TabularDataset.load(dataset)
     grown = extend_pulse_dataset(base, folders)
-    print(f"--add-runs: {grown.n_rows - base.n_rows} pulses of {len(folders)} runs appended to {dataset} "
+    print(f"--add-runs: {grown.n_rows - base.n_rows} pulses of {len(grown.metadata['runs']) - len(base.metadata['runs'])} runs appended to {dataset} "
           f"({grown.n_rows} rows)")
     return grown.save(tmp)
 
