@@ -33,15 +33,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def candidate(add, ratio: float, out: Path) -> Path:
-    """The candidate pipeline folder (resumed when it exists with the same inputs)."""
-    from bedsorting.closure import default_dataset_path
-    from bedsorting.surrogate.datasets import TabularDataset
+def candidate(base, add, ratio: float, out: Path) -> Path:
+    """The candidate pipeline folder from the data set ``base`` grown by ``add`` (resumed when it
+    exists with the same inputs)."""
     from bedsorting.surrogate.pipeline import run_pipeline
     from bedsorting.surrogate.preset import load_preset
     from bedsorting.surrogate.pulse_data import extend_pulse_dataset
 
-    grown = extend_pulse_dataset(TabularDataset.load(default_dataset_path()), add)
+    grown = extend_pulse_dataset(base, add)
     data = grown.save(out / "input")
     preset = load_preset("closure-saturation").to_dict()
     preset["closure_fit"]["free_sifting_ratio"] = ratio
@@ -62,18 +61,13 @@ def replays(closure, dataset, which: str) -> list[dict]:
 
 def regimes(closure) -> dict:
     sys.path.insert(0, str(ROOT / "examples"))
-    from paper_cases import CASES, fed_column
+    from paper_cases import CASES, bridges, fed_column, percolates
 
     out = {}
     for name in ("case 1, d/D 0.1", "case 2 (bridging)", "case 3 (percolation)"):
-        big, small, sg, sf = CASES[name]
-        rows, _ = fed_column(closure, big, small, sg, sf)
-        beta_a, beta_s = rows[-1, 0], rows[-1, 1]
-        if name.startswith("case 2"):
-            ok = beta_s <= 0.06 and beta_a >= 3 * beta_s
-        else:
-            ok = beta_s >= 0.15 and beta_s >= beta_a
-        out[name] = (float(beta_a), float(beta_s), bool(ok))
+        rows, _ = fed_column(closure, *CASES[name])
+        beta_a, beta_s = float(rows[-1, 0]), float(rows[-1, 1])
+        out[name] = (beta_a, beta_s, (bridges if name.startswith("case 2") else percolates)(beta_a, beta_s))
     return out
 
 
@@ -88,6 +82,7 @@ def zeta_r2(folder: Path | None) -> dict:
 
 def main(argv=None) -> int:
     from bedsorting.closure import OnnxClosure, default_dataset_path, load_closure, physics
+    from bedsorting.surrogate.datasets import TabularDataset
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--add", nargs="+", default=sorted(str(p) for p in (ROOT / "docs" / "data").glob("d01_*.csv")),
@@ -97,12 +92,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("runs/free-sifting-candidate"))
     args = ap.parse_args(argv)
     print(f"adding {', '.join(args.add)}; free sifting reached at d85/D15 = {args.ratio:g}")
-    folder = candidate(args.add, args.ratio, args.out)
+    shipped_data = TabularDataset.load(default_dataset_path())
+    folder = candidate(shipped_data, args.add, args.ratio, args.out)
     shipped, cand = load_closure(), OnnxClosure(folder / "export" / "closure.onnx")
     print(f"candidate: {folder / 'export' / 'closure.onnx'}")
     print("\nheld-out replays (final split / beta / worst pulse), shipped -> candidate")
-    a = replays(shipped, default_dataset_path(), "test")
-    b = replays(cand, default_dataset_path(), "test")
+    a, b = replays(shipped, shipped_data, "test"), replays(cand, shipped_data, "test")
     for x, y in zip(a, b):
         print(f"  {x['run']:36s} {x['split']:.3f} / {x['beta']:.3f} / {x['pulse']:.3f}  ->  "
               f"{y['split']:.3f} / {y['beta']:.3f} / {y['pulse']:.3f}")

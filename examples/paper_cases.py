@@ -49,6 +49,16 @@ CASES["case 2 (bridging)"] = (7.427e-3, 0.349e-3, 1.251, 1.98)
 CASES["case 3 (percolation)"] = (10.141e-3, 0.235e-3, 1.462, 1.983)
 
 
+def bridges(beta_a, beta_s) -> bool:
+    """Case 2's criterion (issue 10): subsurface <= 0.06 and surface >= 3x subsurface, saturated."""
+    return bool(beta_s <= 0.06 and beta_a >= 3 * beta_s)
+
+
+def percolates(beta_a, beta_s) -> bool:
+    """Case 3's (and case 1's at d/D 0.1): subsurface >= 0.15 and >= surface, saturated."""
+    return bool(beta_s >= 0.15 and beta_s >= beta_a)
+
+
 def fed_column(closure, gravel_diameter, fine_diameter, gravel_sigma=1.0, fine_sigma=1.0, gravel_porosity=P_G,
                fine_porosity=P_F, steps=STEPS):
     """One node fed ``SUPPLY`` for ``steps`` steps of ``DT``: ``(rows, component)``, ``rows`` of shape
@@ -92,9 +102,9 @@ def main(argv=None) -> int:
         first = rows[:10, 2:].sum(axis=0)
         check = ""
         if name.startswith("case 2"):
-            check = "bridges" if (s <= 0.06 and a >= 3 * s) else "does NOT bridge (sub <= 0.06, surface >= 3x sub)"
+            check = "bridges" if bridges(a, s) else "does NOT bridge (sub <= 0.06, surface >= 3x sub)"
         elif name.startswith("case 3"):
-            check = "percolates" if (s >= 0.15 and s >= a) else "does NOT percolate (sub >= 0.15 and >= surface)"
+            check = "percolates" if percolates(a, s) else "does NOT percolate (sub >= 0.15 and >= surface)"
         note = "  [blend toward free sifting]" if edge and t < edge else ""
         print(f"{name:<24}{t:>9.3f}{a:>8.3f}{s:>8.3f}{first[1] / first.sum():>10.2f}  {check}{note}")
     if args.figure:

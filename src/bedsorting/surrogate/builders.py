@@ -245,8 +245,9 @@ PULSE_FIT_KEYS = (
 )
 
 
-#: ``[closure_fit]`` keys that are not :class:`~.pulse_training.PulseFitSettings` fields
-_FILE_KEYS = ("acceptance_rounds", "free_sifting_ratio")
+#: ``[closure_fit]`` keys that are not :class:`~.pulse_training.PulseFitSettings` fields: the
+#: pipeline's acceptance rounds and the exported file's free-sifting ratio
+_NOT_FIT_KEYS = ("acceptance_rounds", "free_sifting_ratio")
 
 
 def _free_sifting_keys(fit: Mapping[str, Any], dataset) -> dict:
@@ -265,7 +266,7 @@ def _free_sifting_keys(fit: Mapping[str, Any], dataset) -> dict:
 def _pulse_fit_settings(fit: Mapping[str, Any]):
     from bedsorting.surrogate.pulse_training import PulseFitSettings
 
-    fit = {k: v for k, v in fit.items() if k not in _FILE_KEYS}      # the pipeline's and the file's, not the fit's
+    fit = {k: v for k, v in fit.items() if k not in _NOT_FIT_KEYS}
     return PulseFitSettings(**{**fit, "hidden": tuple(fit["hidden"]), "features": tuple(fit["features"])})
 
 

@@ -172,7 +172,6 @@ def build_pulse_dataset(folders, settings: PulseDataSettings | None = None, test
                                     "notes": "one row per settled pulse"})
 
 
-
 def extend_pulse_dataset(dataset, sources, test_runs=(), names=None) -> TabularDataset:
     """``dataset`` (a closure data set of :func:`build_pulse_dataset`) with the pulses of more runs
     appended: ``sources`` are pulse-run folders (read with the data set's own settings) or closure
@@ -183,8 +182,6 @@ def extend_pulse_dataset(dataset, sources, test_runs=(), names=None) -> TabularD
     the new runs that are held out (the others are training runs, also those held out in a data
     set given as a source). Refused: a data set of another builder or other settings, or a run
     the data set already holds."""
-    from bedsorting.surrogate.datasets import TabularDataset as _Tab
-
     if dataset.metadata.get("builder") != "bedsorting.surrogate.pulse_data":
         raise ValueError(f"extend_pulse_dataset: data set {dataset.name!r} was not built from pulse runs "
                          f"(builder {dataset.metadata.get('builder')!r})")
@@ -192,7 +189,7 @@ def extend_pulse_dataset(dataset, sources, test_runs=(), names=None) -> TabularD
     parts, runs = [], dict(dataset.metadata["runs"])
     for source in (Path(s) for s in sources):
         if source.is_file() and source.suffix == ".csv":
-            part = _Tab.load(source)
+            part = TabularDataset.load(source)
             if (part.metadata.get("builder") != "bedsorting.surrogate.pulse_data"
                     or (part.input_names, part.target_names) != (dataset.input_names, dataset.target_names)):
                 raise ValueError(f"extend_pulse_dataset: {source} is not a closure data set of pulse runs with "
