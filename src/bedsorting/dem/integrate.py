@@ -33,31 +33,45 @@ from .neighbour import min_image
 from .walls import wall_forces
 
 __all__ = ["run_steps", "run_steps_serial", "compute_forces", "compute_forces_serial",
-           "STATUS_DONE", "STATUS_REBUILD"]
+           "STATUS_DONE", "STATUS_REBUILD", "PAIR_COLUMNS"]
 
 STATUS_DONE = 0
 STATUS_REBUILD = 1
 
+#: Columns of the per-entry record the pair pass writes and the gather reads: ``delta/2`` (-1:
+#: not touching), the pair's force on the row's particle, ``n x F_t``, and one spare, so that an
+#: entry is one 64-byte record (the gather reads the entries where a particle is the neighbour
+#: in scattered order: one cache line each, where three separate arrays cost three).
+PAIR_COLUMNS = 8
+
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
 def _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep, offsets, nbr, hist,
-              pair_force, pair_nxft, pair_hd, p_ystar, p_gstar, p_damp, p_tratio, p_mu, box_len,
+              pair, p_ystar, p_gstar, p_damp, p_tratio, p_mu, box_len,
               periodic, dt, update):
-    """Force of each pair in row ``i`` on ``i`` (``pair_force``), ``n x F_t``
-    (``pair_nxft``) and ``delta/2`` (``pair_hd``; -1 when not touching).  Advances and
+    """Per entry ``k`` of row ``i``, into ``pair[k]``: ``delta/2`` (-1 when not touching), the
+    pair's force on ``i`` and ``n x F_t`` (one record per entry, :data:`PAIR_COLUMNS`).  Advances and
     resets the histories when ``update``.  Pairs of two resting particles (frozen or
-    asleep) are skipped, their histories kept."""
+    asleep) are skipped, their histories kept.
+
+    Returns the force and torque on ``i`` of its own row's pairs, ``fx, fy, fz, tx, ty, tz``,
+    summed in entry order: the first part of :func:`_gather`'s sum, taken while the pair's
+    values are in registers (the gather then reads only the entries where ``i`` is the
+    neighbour; the same additions in the same order, so bit-identical to summing them
+    there)."""
     lx = box_len[0]; ly = box_len[1]
     px = periodic[0]; py = periodic[1]
     xi = pos[i, 0]; yi = pos[i, 1]; zi = pos[i, 2]
     ri = radius[i]; imi = inv_mass[i]; ti = mtype[i]; fi = frozen[i] or asleep[i] != 0
     vxi = vel[i, 0]; vyi = vel[i, 1]; vzi = vel[i, 2]
     wxi = omega[i, 0]; wyi = omega[i, 1]; wzi = omega[i, 2]
+    sfx = 0.0; sfy = 0.0; sfz = 0.0
+    stx = 0.0; sty = 0.0; stz = 0.0
     for k in range(offsets[i], offsets[i + 1]):
         j = nbr[k]
         if fi and (frozen[j] or asleep[j] != 0):
             continue        # read by no gather: both members rest
-        pair_hd[k] = -1.0
+        pair[k, 0] = -1.0
         dx = min_image(xi - pos[j, 0], lx, px)
         dy = min_image(yi - pos[j, 1], ly, py)
         dz = zi - pos[j, 2]
@@ -90,42 +104,41 @@ def _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep,
             hist[k, 0] = x0
             hist[k, 1] = x1
             hist[k, 2] = x2
-        pair_force[k, 0] = fn * nx + ftx
-        pair_force[k, 1] = fn * ny + fty
-        pair_force[k, 2] = fn * nz + ftz
-        pair_nxft[k, 0] = ny * ftz - nz * fty
-        pair_nxft[k, 1] = nz * ftx - nx * ftz
-        pair_nxft[k, 2] = nx * fty - ny * ftx
-        pair_hd[k] = hd
+        pfx = fn * nx + ftx
+        pfy = fn * ny + fty
+        pfz = fn * nz + ftz
+        qx = ny * ftz - nz * fty
+        qy = nz * ftx - nx * ftz
+        qz = nx * fty - ny * ftx
+        pair[k, 0] = hd
+        pair[k, 1] = pfx; pair[k, 2] = pfy; pair[k, 3] = pfz
+        pair[k, 4] = qx; pair[k, 5] = qy; pair[k, 6] = qz
+        sfx += pfx; sfy += pfy; sfz += pfz
+        stx -= ci * qx; sty -= ci * qy; stz -= ci * qz
+    return sfx, sfy, sfz, stx, sty, stz
 
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
-def _gather(i, pos, vel, omega, radius, mass, mtype, offsets, t_offsets, t_entries,
-            pair_force, pair_nxft, pair_hd, wall_axis, wall_sign, wall_pos, wall_hist, wall_near,
+def _gather(i, row_sum, pos, vel, omega, radius, mass, mtype, t_offsets, t_entries,
+            pair, wall_axis, wall_sign, wall_pos, wall_hist, wall_near,
             w_ystar, w_gstar, w_damp, w_tratio, w_mu, body_mass, gravity, fluid_density,
             fluid_viscosity, torque_viscosity, dt, update):
-    """Total force and torque on ``i``: own entries, then transposed entries, then walls,
-    gravity with buoyancy, drag, and the fluid's torque on its spin (``torque_viscosity``
-    the fluid's viscosity, or 0 without it).  Torque of a pair on either member:
-    ``-c (n x F_t)`` with its own contact radius ``c = R - delta/2``."""
+    """Total force and torque on ``i``: own entries (summed by :func:`_pair_row` into
+    ``row_sum[i]``), then transposed entries, then walls, gravity with buoyancy, drag, and the
+    fluid's torque on its spin (``torque_viscosity`` the fluid's viscosity, or 0 without it).
+    Torque of a pair on either member: ``-c (n x F_t)`` with its own contact radius
+    ``c = R - delta/2``."""
     ri = radius[i]
-    fx = 0.0; fy = 0.0; fz = 0.0
-    tx = 0.0; ty = 0.0; tz = 0.0
-    for k in range(offsets[i], offsets[i + 1]):
-        hd = pair_hd[k]
-        if hd < 0.0:
-            continue
-        c = ri - hd
-        fx += pair_force[k, 0]; fy += pair_force[k, 1]; fz += pair_force[k, 2]
-        tx -= c * pair_nxft[k, 0]; ty -= c * pair_nxft[k, 1]; tz -= c * pair_nxft[k, 2]
+    fx = row_sum[i, 0]; fy = row_sum[i, 1]; fz = row_sum[i, 2]
+    tx = row_sum[i, 3]; ty = row_sum[i, 4]; tz = row_sum[i, 5]
     for q in range(t_offsets[i], t_offsets[i + 1]):
         k = t_entries[q]
-        hd = pair_hd[k]
+        hd = pair[k, 0]
         if hd < 0.0:
             continue
         c = ri - hd
-        fx -= pair_force[k, 0]; fy -= pair_force[k, 1]; fz -= pair_force[k, 2]
-        tx -= c * pair_nxft[k, 0]; ty -= c * pair_nxft[k, 1]; tz -= c * pair_nxft[k, 2]
+        fx -= pair[k, 1]; fy -= pair[k, 2]; fz -= pair[k, 3]
+        tx -= c * pair[k, 4]; ty -= c * pair[k, 5]; tz -= c * pair[k, 6]
     wfx, wfy, wfz, wtx, wty, wtz = wall_forces(
         i, pos, vel, omega, ri, mass[i], mtype[i], wall_axis, wall_sign, wall_pos,
         wall_hist, wall_near[i], w_ystar, w_gstar, w_damp, w_tratio, w_mu, dt, update)
@@ -153,14 +166,14 @@ def _speed2(i, vel, omega, radius):
 
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
-def _woken(i, moving, offsets, nbr, t_offsets, t_entries, t_rows, pair_hd):
-    """A sleeping ``i`` touching a moving particle (``pair_hd`` of a pair with an awake member
+def _woken(i, moving, offsets, nbr, t_offsets, t_entries, t_rows, pair):
+    """A sleeping ``i`` touching a moving particle (``delta/2`` of a pair with an awake member
     is this step's)."""
     w = False
     for k in range(offsets[i], offsets[i + 1]):   # no early exit: a branch-free loop is faster
-        w |= (moving[nbr[k]] != 0) & (pair_hd[k] >= 0.0)
+        w |= (moving[nbr[k]] != 0) & (pair[k, 0] >= 0.0)
     for q in range(t_offsets[i], t_offsets[i + 1]):
-        w |= (moving[t_rows[q]] != 0) & (pair_hd[t_entries[q]] >= 0.0)
+        w |= (moving[t_rows[q]] != 0) & (pair[t_entries[q], 0] >= 0.0)
     return w
 
 
@@ -234,7 +247,7 @@ def _apply_and_list(frozen, asleep, calm, moving, sleep_flag, vel, omega, force,
 def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xref,
                   radius, mass, inv_mass, inv_inertia, body_mass, mtype, frozen,
                   asleep, calm, sleep_v2, wake_v2, sleep_steps,
-                  offsets, nbr, hist, t_offsets, t_entries, t_rows, pair_force, pair_nxft, pair_hd,
+                  offsets, nbr, hist, t_offsets, t_entries, t_rows, pair,
                   p_ystar, p_gstar, p_damp, p_tratio, p_mu,
                   wall_axis, wall_sign, wall_pos, wall_hist, wall_near,
                   w_ystar, w_gstar, w_damp, w_tratio, w_mu,
@@ -271,6 +284,7 @@ def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xr
     rows_idx = np.empty(n, np.int32)
     edge_idx = np.empty(n, np.int32)
     counts = np.zeros(3, np.int64)
+    row_sum = np.empty((n, 6))             # the pair pass's sum of each row, read by the gather
     _apply_and_list(frozen, asleep, calm, moving, sleep_flag, vel, omega, force, torque,
                     offsets, nbr, t_offsets, t_rows, mark, awake_idx, rows_idx, edge_idx, counts)
     for s in range(nsteps):
@@ -318,14 +332,17 @@ def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xr
                 return s, STATUS_REBUILD, math.sqrt(max_step2)
         # forces at the new positions (pair pass), then gather + final_integrate
         for r in prange(nr):
-            _pair_row(rows_idx[r], pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep,
-                      offsets, nbr, hist, pair_force, pair_nxft, pair_hd, p_ystar, p_gstar, p_damp,
-                      p_tratio, p_mu, box_len, periodic, dt, True)
+            i = rows_idx[r]
+            sums = _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep,
+                             offsets, nbr, hist, pair, p_ystar, p_gstar, p_damp,
+                             p_tratio, p_mu, box_len, periodic, dt, True)
+            for c6 in range(6):
+                row_sum[i, c6] = sums[c6]
         for a in prange(na):
             i = awake_idx[a]
             fx, fy, fz, tx, ty, tz = _gather(
-                i, pos, vel, omega, radius, mass, mtype, offsets, t_offsets, t_entries,
-                pair_force, pair_nxft, pair_hd, wall_axis, wall_sign, wall_pos, wall_hist,
+                i, row_sum, pos, vel, omega, radius, mass, mtype, t_offsets, t_entries,
+                pair, wall_axis, wall_sign, wall_pos, wall_hist,
                 wall_near, w_ystar, w_gstar, w_damp, w_tratio, w_mu, body_mass, gravity, fluid_density,
                 fluid_viscosity, torque_viscosity, dt, True)
             force[i, 0] = fx; force[i, 1] = fy; force[i, 2] = fz
@@ -350,7 +367,7 @@ def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xr
         if sleep_steps > 0:
             for e in prange(ne):
                 i = edge_idx[e]
-                if _woken(i, moving, offsets, nbr, t_offsets, t_entries, t_rows, pair_hd):
+                if _woken(i, moving, offsets, nbr, t_offsets, t_entries, t_rows, pair):
                     sleep_flag[i] = 1
             changed = False
             for a in range(na):
@@ -373,8 +390,8 @@ run_steps, run_steps_serial = compiled_twice(_run_steps_py, "run_steps_serial")
 
 
 def _compute_forces_py(pos, vel, omega, force, torque, radius, mass, inv_mass, body_mass,
-                       mtype, frozen, asleep, offsets, nbr, hist, t_offsets, t_entries, pair_force,
-                       pair_nxft, pair_hd, p_ystar, p_gstar, p_damp, p_tratio, p_mu,
+                       mtype, frozen, asleep, offsets, nbr, hist, t_offsets, t_entries, pair,
+                       p_ystar, p_gstar, p_damp, p_tratio, p_mu,
                        wall_axis, wall_sign, wall_pos, wall_hist, wall_near,
                        w_ystar, w_gstar, w_damp, w_tratio, w_mu,
                        gravity, fluid_density, fluid_viscosity, torque_viscosity, box_len, periodic, dt):
@@ -385,18 +402,21 @@ def _compute_forces_py(pos, vel, omega, force, torque, radius, mass, inv_mass, b
     Resting particles (frozen or asleep) get zero.
     """
     n = pos.shape[0]
+    row_sum = np.empty((n, 6))
     for i in prange(n):
-        _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep, offsets, nbr,
-                  hist, pair_force, pair_nxft, pair_hd, p_ystar, p_gstar, p_damp, p_tratio, p_mu,
-                  box_len, periodic, dt, False)
+        sums = _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep, offsets, nbr,
+                         hist, pair, p_ystar, p_gstar, p_damp, p_tratio, p_mu,
+                         box_len, periodic, dt, False)
+        for c6 in range(6):
+            row_sum[i, c6] = sums[c6]
     for i in prange(n):
         if frozen[i] or asleep[i] != 0:
             force[i, 0] = 0.0; force[i, 1] = 0.0; force[i, 2] = 0.0
             torque[i, 0] = 0.0; torque[i, 1] = 0.0; torque[i, 2] = 0.0
             continue
         fx, fy, fz, tx, ty, tz = _gather(
-            i, pos, vel, omega, radius, mass, mtype, offsets, t_offsets, t_entries,
-            pair_force, pair_nxft, pair_hd, wall_axis, wall_sign, wall_pos, wall_hist, wall_near,
+            i, row_sum, pos, vel, omega, radius, mass, mtype, t_offsets, t_entries,
+            pair, wall_axis, wall_sign, wall_pos, wall_hist, wall_near,
             w_ystar, w_gstar, w_damp, w_tratio, w_mu, body_mass, gravity, fluid_density,
             fluid_viscosity, torque_viscosity, dt, False)
         force[i, 0] = fx; force[i, 1] = fy; force[i, 2] = fz

@@ -28,7 +28,7 @@ from bedsorting.io.snapshot import FINE, GRAVEL, Snapshot
 from . import output
 from .contact import report_contacts
 from .fluid import Fluid
-from .integrate import (STATUS_REBUILD, compute_forces, compute_forces_serial, run_steps,
+from .integrate import (PAIR_COLUMNS, STATUS_REBUILD, compute_forces, compute_forces_serial, run_steps,
                         run_steps_serial)
 from .material import Material, mix_materials, rayleigh_time
 from .neighbour import (assign_levels, build_neighbour_list, build_neighbour_list_serial, update_neighbour_list,
@@ -316,8 +316,8 @@ class Simulation:
 
     def _alloc_pair_scratch(self) -> None:
         e = self._nbr.shape[0]
-        self._pair_force = np.zeros((e, 3)); self._pair_nxft = np.zeros((e, 3))
-        self._pair_hd = np.full(e, -1.0)
+        self._pair = np.zeros((e, PAIR_COLUMNS))
+        self._pair[:, 0] = -1.0
 
     #: below this many particles the kernels run on one thread (bit-identical results)
     serial_below = SERIAL_BELOW
@@ -797,7 +797,7 @@ class Simulation:
         kernel(self._pos, self._vel, self._omega, self._force, self._torque, self._radius,
                self._mass, self._inv_mass, self._body_mass, self._mtype, self._frozen, self._asleep,
                self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries,
-               self._pair_force, self._pair_nxft, self._pair_hd, t.ystar, t.gstar, t.damp,
+               self._pair, t.ystar, t.gstar, t.damp,
                t.tratio, t.friction, self._wall_axis, self._wall_sign, self._wall_pos,
                self._wall_hist, self._wall_near, t.wall_ystar, t.wall_gstar, t.wall_damp, t.wall_tratio, t.wall_friction,
                self._gravity, rho_w, mu_w, mu_spin, self._box_len, self._periodic, self._dt)
@@ -872,7 +872,7 @@ class Simulation:
                     self._inv_inertia, self._body_mass, self._mtype, self._frozen,
                     self._asleep, self._calm, sleep_v2, wake_v2, sleep_steps,
                     self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries,
-                    self._t_rows, self._pair_force, self._pair_nxft, self._pair_hd,
+                    self._t_rows, self._pair,
                     t.ystar, t.gstar, t.damp, t.tratio, t.friction, self._wall_axis,
                     self._wall_sign, self._wall_pos, self._wall_hist, self._wall_near,
                     t.wall_ystar, t.wall_gstar, t.wall_damp, t.wall_tratio, t.wall_friction,
