@@ -316,7 +316,8 @@ class Simulation:
 
     def _alloc_pair_scratch(self) -> None:
         e = self._nbr.shape[0]
-        self._pair = np.zeros((e, PAIR_COLUMNS))
+        # only delta/2 needs a value: the pair pass writes an entry before anything reads it
+        self._pair = np.empty((e, PAIR_COLUMNS))
         self._pair[:, 0] = -1.0
 
     #: below this many particles the kernels run on one thread (bit-identical results)
@@ -791,6 +792,24 @@ class Simulation:
         u = self._sleep.speed_threshold(2.0 * float(self._radius.min()), float(np.linalg.norm(self._gravity)))
         return u * u, (self._sleep.wake * u) ** 2, self._sleep.steps(self._dt)
 
+    def _step_arguments(self, steps: int, start_at_force: bool, chunk_disp: np.ndarray,
+                        chunk_step: np.ndarray) -> tuple:
+        """The arguments of :func:`.integrate.run_steps` for ``steps`` steps of the current state
+        (``chunk_disp``, ``chunk_step``: its per-chunk scratch, one entry per chunk of work)."""
+        t, rho_w, mu_w, mu_spin = self._kernel_args()
+        sleep_v2, wake_v2, sleep_steps = self._sleep_arguments()
+        return (steps, start_at_force, self._dt, self._pos, self._vel, self._omega, self._force,
+                self._torque, self._xref, self._radius, self._mass, self._inv_mass,
+                self._inv_inertia, self._body_mass, self._mtype, self._frozen,
+                self._asleep, self._calm, sleep_v2, wake_v2, sleep_steps,
+                self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries,
+                self._t_rows, self._pair,
+                t.ystar, t.gstar, t.damp, t.tratio, t.friction, self._wall_axis,
+                self._wall_sign, self._wall_pos, self._wall_hist, self._wall_near,
+                t.wall_ystar, t.wall_gstar, t.wall_damp, t.wall_tratio, t.wall_friction,
+                self._gravity, rho_w, mu_w, mu_spin, self._box_len, self._periodic, 0.5 * self._skin,
+                chunk_disp, chunk_step)
+
     def _compute_forces(self) -> None:
         t, rho_w, mu_w, mu_spin = self._kernel_args()
         kernel = compute_forces if self._threaded() else compute_forces_serial
@@ -844,13 +863,11 @@ class Simulation:
             self._rebuild()
         if not self._forces_valid:
             self._compute_forces()
-        t, rho_w, mu_w, mu_spin = self._kernel_args()
         nchunk = max(1, min(self.n_particles, 8 * numba.get_num_threads()))
         chunk_disp = np.zeros(nchunk)
         chunk_step = np.zeros(nchunk)
         parallel = self._parallel()
         chooser = self._chooser if (parallel and self.choose_kernels) else None
-        sleep_v2, wake_v2, sleep_steps = self._sleep_arguments()
         bar = output.Progress(steps, progress)
         pchunk = max(1, int(3e6 // max(self.n_particles, 1)))
         done = 0
@@ -866,19 +883,8 @@ class Simulation:
                 threaded = chooser.pick() if chooser is not None else parallel
                 kernel = run_steps if threaded else run_steps_serial
                 t_call = time.perf_counter()
-                n_done, status, max_step = kernel(
-                    todo, start_at_force, self._dt, self._pos, self._vel, self._omega, self._force,
-                    self._torque, self._xref, self._radius, self._mass, self._inv_mass,
-                    self._inv_inertia, self._body_mass, self._mtype, self._frozen,
-                    self._asleep, self._calm, sleep_v2, wake_v2, sleep_steps,
-                    self._offsets, self._nbr, self._hist, self._t_offsets, self._t_entries,
-                    self._t_rows, self._pair,
-                    t.ystar, t.gstar, t.damp, t.tratio, t.friction, self._wall_axis,
-                    self._wall_sign, self._wall_pos, self._wall_hist, self._wall_near,
-                    t.wall_ystar, t.wall_gstar, t.wall_damp, t.wall_tratio, t.wall_friction,
-                    self._gravity,
-                    rho_w, mu_w, mu_spin, self._box_len, self._periodic, 0.5 * self._skin,
-                    chunk_disp, chunk_step)
+                n_done, status, max_step = kernel(*self._step_arguments(todo, start_at_force, chunk_disp,
+                                                                         chunk_step))
                 if chooser is not None:
                     chooser.record(threaded, time.perf_counter() - t_call, n_done)
                 if max_step > 0.5 * self._skin and not warned:
@@ -889,7 +895,6 @@ class Simulation:
                 if status == STATUS_REBUILD:
                     # step n_done has drifted; finish it after the rebuild
                     self._rebuild()
-                    t, rho_w, mu_w, mu_spin = self._kernel_args()
                     self._order = None
                     start_at_force = True
                     self._step += n_done
