@@ -315,10 +315,16 @@ class Simulation:
         self._order = None
 
     def _alloc_pair_scratch(self) -> None:
+        """The per-entry scratch of the force passes (:data:`.integrate.PAIR_COLUMNS` per entry),
+        a view of a buffer kept across list builds (a fresh one per build cost a tenth of an
+        update on a saturated closure state: page faults and the fill).  It holds no state: the
+        pair pass writes an entry in every step before the gather or the wake test reads it
+        (the wake test's branch-free read of an entry without a moving member is masked)."""
         e = self._nbr.shape[0]
-        # only delta/2 needs a value: the pair pass writes an entry before anything reads it
-        self._pair = np.empty((e, PAIR_COLUMNS))
-        self._pair[:, 0] = -1.0
+        buf = getattr(self, "_pair_buf", None)
+        if buf is None or buf.shape[0] < e or buf.shape[0] > 4 * e + 1024:
+            buf = self._pair_buf = np.empty((e + e // 4 + 16, PAIR_COLUMNS))
+        self._pair = buf[:e]
 
     #: below this many particles the kernels run on one thread (bit-identical results)
     serial_below = SERIAL_BELOW
