@@ -19,6 +19,13 @@ Runs are run folders under ``--out``, so an interrupted study resumes::
 
     python benchmarks/dt_against_data.py --runs 'size_ratio=0.15_seed=4-*' 'size_ratio=0.3_seed=*' \\
         [--fraction 0.2] [--out runs/dt-against-data] [--threads 1]
+
+``--pipeline DIR`` runs nothing: it takes the finished runs of a ``bedsorting pipeline`` output
+folder (``DIR/dem/<sweep>/runs/*``) that are sweep points of the shipped data set (the same
+``size_ratio=..._seed=...`` name, the same bed recipe), e.g. the preset's sweeps run with another
+protocol, and compares each with its shipped run the same way (``--runs`` defaults to every run)::
+
+    python benchmarks/dt_against_data.py --pipeline runs/sweep-fast [--runs PATTERN ...]
 """
 from __future__ import annotations
 
@@ -47,14 +54,21 @@ def main(argv=None) -> int:
     from bedsorting.surrogate.datasets import TabularDataset
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--runs", nargs="+", required=True,
-                    help="names of the data set's runs (shell-style patterns: 'size_ratio=0.3_seed=*')")
+    ap.add_argument("--runs", nargs="+", default=None,
+                    help="names of the data set's runs (shell-style patterns: 'size_ratio=0.3_seed=*'); "
+                         "required unless --pipeline")
+    ap.add_argument("--pipeline", type=Path, default=None,
+                    help="compare the finished runs of this pipeline output folder instead of running")
     ap.add_argument("--fraction", type=float, default=0.2, help="the feeding's engine.dt_fraction (default 0.2)")
     ap.add_argument("--out", type=Path, default=Path("runs/dt-against-data"))
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
+    if args.runs is None and args.pipeline is None:
+        ap.error("give --runs (runs to feed again) or --pipeline DIR (finished runs to compare)")
     ds = TabularDataset.load(default_dataset_path())
     shipped = {r.name: r for r in dataset_pulse_runs(ds)}
+    if args.pipeline is not None:
+        return compare_pipeline(args.pipeline, shipped, args.runs or ["*"])
     names = sorted({n for pat in args.runs for n in fnmatch.filter(shipped, pat)})
     if not names:
         raise SystemExit(f"no run of the shipped data set matches {args.runs}; runs: {', '.join(sorted(shipped))}")
@@ -89,20 +103,79 @@ def main(argv=None) -> int:
                  f"{np.median(spread.beta):.3f})" if spread else " (one bed at this ratio: no spread)")
               + f"; pulses {len(ref.fed)} / {len(again.fed)}; feeding {feed:.0f} s wall for {feed * per_h / 3600:.1f} s "
                 f"simulated (this call {wall:.0f} s)", flush=True)
+    summarise(rows)
+    figure(rows, args.out / "dt_against_data.png", args.fraction)
+    print(f"figure: {args.out / 'dt_against_data.png'}")
+    return 0
+
+
+def summarise(rows) -> None:
+    """The table of ``rows`` (``name, shipped run, rerun, worst pulse, final split, beta, spread, ...``),
+    how many lie inside the bed-to-bed median, and the mean bed-by-bed shift with its standard error."""
     print("\n| run | pulses shipped / rerun | split surface/sub/top shipped | rerun | worst pulse | final split | beta |")
     print("|---|---|---|---|---|---|---|")
     for name, ref, again, pulse, final, beta, *_ in rows:
         print(f"| {name} | {len(ref.fed)} / {len(again.fed)} | " + "/".join(f"{v:.3f}" for v in ref.split) + " | "
               + "/".join(f"{v:.3f}" for v in again.split) + f" | {pulse:.3f} | {final:.3f} | {beta:.3f} |")
+    with_spread = [(r[4], r[5], r[6]) for r in rows if r[6] is not None]
+    if with_spread:
+        inside_split = sum(final <= np.median(sp.final_split) for final, _, sp in with_spread)
+        inside_beta = sum(beta <= np.median(sp.beta) for _, beta, sp in with_spread)
+        print(f"inside the bed-to-bed median: final split {inside_split} of {len(with_spread)}, beta {inside_beta} of "
+              f"{len(with_spread)} (runs at ratios with two or more shipped beds)")
     if len(rows) > 1:
+        finals = np.array([r[4] for r in rows])
+        betas = np.array([r[5] for r in rows])
+        print(f"final split difference min / median / max {finals.min():.3f} / {np.median(finals):.3f} / "
+              f"{finals.max():.3f}; beta {betas.min():.3f} / {np.median(betas):.3f} / {betas.max():.3f}")
         d_share = np.array([again.split[0] - ref.split[0] for _, ref, again, *_ in rows])
         d_beta = np.array([again.beta()[-1, 0] - ref.beta()[-1, 0] for _, ref, again, *_ in rows])
         for label, d in (("surface share", d_share), ("surface beta", d_beta)):
             se = d.std(ddof=1) / np.sqrt(len(d))
             print(f"rerun - shipped, {label}: {d.mean():+.4f} +- {se:.4f} (standard error, {len(d)} beds, "
                   f"{int(np.sum(np.sign(d) == np.sign(d.mean())))} with that sign)")
-    figure(rows, args.out / "dt_against_data.png", args.fraction)
-    print(f"figure: {args.out / 'dt_against_data.png'}")
+
+
+def compare_pipeline(folder: Path, shipped: dict, patterns) -> int:
+    """``--pipeline``: every finished run of ``folder`` that is a sweep point of the shipped data set
+    against its shipped run (module doc)."""
+    from bedsorting.analysis.replay import bed_spread, load_pulse_run, run_difference
+    from bedsorting.experiments.bed import bed_hash
+    from bedsorting.experiments.config import load_config
+
+    by_point = {name.split("-")[0]: name for name in shipped}
+    configs = shipped_configs()
+    floor = {round(s.material["size_ratio"], 6): s for s in bed_spread(list(shipped.values()))}
+    rows, skipped = [], []
+    for run_dir in sorted((folder / "dem").glob("*/runs/*")):
+        point = run_dir.name.split("-")[0]
+        name = by_point.get(point)
+        if name is None or not any(fnmatch.fnmatch(name, p) for p in patterns):
+            continue
+        again = load_pulse_run(run_dir)
+        if again.stop_reason is None:
+            skipped.append(f"{run_dir.name} (not finished)")
+            continue
+        ref = shipped[name]
+        prefix = name.rsplit("-", 1)[-1]                 # the shipped run's config hash, shortened
+        cfg0 = next((c for h, c in configs.items() if h.startswith(prefix)), None)
+        if cfg0 is not None and bed_hash(cfg0) != bed_hash(load_config(run_dir / "config.toml")):
+            skipped.append(f"{run_dir.name} (another bed recipe than the shipped run's)")
+            continue
+        pulse, final, beta = run_difference(ref, again)
+        spread = floor.get(round(ref.fine_diameter / ref.gravel_diameter, 6))
+        feed = json.loads((run_dir / "manifest.json").read_text(encoding="utf-8")).get("timings", {}).get("feed_wall_s", 0.0)
+        rows.append((name, ref, again, pulse, final, beta, spread, feed))
+        print(f"{run_dir.name}: worst pulse {pulse:.3f}, final split {final:.3f}, beta {beta:.3f}"
+              + (f" (bed-to-bed median {np.median(spread.pulse):.3f} / {np.median(spread.final_split):.3f} / "
+                 f"{np.median(spread.beta):.3f})" if spread else " (one bed at this ratio: no spread)")
+              + f"; pulses {len(ref.fed)} / {len(again.fed)}; feeding {feed:.0f} s wall", flush=True)
+    for line in skipped:
+        print(f"left out: {line}")
+    if not rows:
+        raise SystemExit(f"{folder}: no finished run of it is a sweep point of the shipped data set")
+    summarise(rows)
+    print(f"feeding of the {len(rows)} runs: {sum(r[7] for r in rows):.0f} s of wall time on one thread each")
     return 0
 
 
