@@ -140,7 +140,7 @@ def test_cli_lists_presets_keys_and_stages_from_the_package(capsys):
     assert main(["pipeline", "--show", "--preset", "tiny"]) == 0
     assert '"fines.size_ratio" = [' in capsys.readouterr().out
     assert main(["pipeline", "--preset", "nope", "--show"]) == 1
-    assert "valid: closure-saturation, paper-small, quick, tiny" in capsys.readouterr().err
+    assert "valid: closure-saturation, closure-saturation-fast, paper-small, quick, tiny" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["pipeline", "--until", "install"])
     assert "choose from " + ", ".join(f"'{s}'" for s in STAGES) in capsys.readouterr().err
