@@ -67,14 +67,15 @@ def main(argv=None) -> int:
         ap.error("give --runs (runs to feed again) or --pipeline DIR (finished runs to compare)")
     ds = TabularDataset.load(default_dataset_path())
     shipped = {r.name: r for r in dataset_pulse_runs(ds)}
-    if args.pipeline is not None:
-        return compare_pipeline(args.pipeline, shipped, args.runs or ["*"])
-    names = sorted({n for pat in args.runs for n in fnmatch.filter(shipped, pat)})
-    if not names:
-        raise SystemExit(f"no run of the shipped data set matches {args.runs}; runs: {', '.join(sorted(shipped))}")
     configs = shipped_configs()
     floor = {round(s.material["size_ratio"], 6): s for s in bed_spread(list(shipped.values()))}
     info = ds.metadata["runs"]
+    if args.pipeline is not None:
+        return compare_pipeline(args.pipeline, shipped, {n: configs.get(info[n]["config_hash"]) for n in shipped},
+                                floor, args.runs or ["*"])
+    names = sorted({n for pat in args.runs for n in fnmatch.filter(shipped, pat)})
+    if not names:
+        raise SystemExit(f"no run of the shipped data set matches {args.runs}; runs: {', '.join(sorted(shipped))}")
     rows = []
     for name in names:
         cfg0 = configs.get(info[name]["config_hash"])
@@ -97,16 +98,22 @@ def main(argv=None) -> int:
         feed, per_h = timings.get("feed_wall_s", 0.0), timings.get("sim_s_per_wall_h", 0.0)
         spread = floor.get(round(ref.fine_diameter / ref.gravel_diameter, 6))
         rows.append((name, ref, again, pulse, final, beta, spread, manifest, wall))
-        print(f"{name}: dt {cfg0['engine.dt_fraction']:g} -> {args.fraction:g}: worst pulse {pulse:.3f}, final split "
-              f"{final:.3f}, beta {beta:.3f}"
-              + (f" (bed-to-bed median {np.median(spread.pulse):.3f} / {np.median(spread.final_split):.3f} / "
-                 f"{np.median(spread.beta):.3f})" if spread else " (one bed at this ratio: no spread)")
-              + f"; pulses {len(ref.fed)} / {len(again.fed)}; feeding {feed:.0f} s wall for {feed * per_h / 3600:.1f} s "
-                f"simulated (this call {wall:.0f} s)", flush=True)
+        print(f"{name}: dt {cfg0['engine.dt_fraction']:g} -> {args.fraction:g}: "
+              + compared(ref, again, pulse, final, beta, spread)
+              + f"; feeding {feed:.0f} s wall for {feed * per_h / 3600:.1f} s simulated (this call {wall:.0f} s)",
+              flush=True)
     summarise(rows)
     figure(rows, args.out / "dt_against_data.png", args.fraction)
     print(f"figure: {args.out / 'dt_against_data.png'}")
     return 0
+
+
+def compared(ref, again, pulse: float, final: float, beta: float, spread) -> str:
+    """One run against its shipped run: the replay's three figures beside the bed-to-bed medians."""
+    return (f"worst pulse {pulse:.3f}, final split {final:.3f}, beta {beta:.3f}"
+            + (f" (bed-to-bed median {np.median(spread.pulse):.3f} / {np.median(spread.final_split):.3f} / "
+               f"{np.median(spread.beta):.3f})" if spread else " (one bed at this ratio: no spread)")
+            + f"; pulses {len(ref.fed)} / {len(again.fed)}")
 
 
 def summarise(rows) -> None:
@@ -136,16 +143,15 @@ def summarise(rows) -> None:
                   f"{int(np.sum(np.sign(d) == np.sign(d.mean())))} with that sign)")
 
 
-def compare_pipeline(folder: Path, shipped: dict, patterns) -> int:
+def compare_pipeline(folder: Path, shipped: dict, configs: dict, floor: dict, patterns) -> int:
     """``--pipeline``: every finished run of ``folder`` that is a sweep point of the shipped data set
-    against its shipped run (module doc)."""
-    from bedsorting.analysis.replay import bed_spread, load_pulse_run, run_difference
+    against its shipped run (module doc).  ``configs``: each shipped run's configuration (or None),
+    ``floor``: the bed-to-bed spreads by size ratio."""
+    from bedsorting.analysis.replay import load_pulse_run, run_difference
     from bedsorting.experiments.bed import bed_hash
     from bedsorting.experiments.config import load_config
 
     by_point = {name.split("-")[0]: name for name in shipped}
-    configs = shipped_configs()
-    floor = {round(s.material["size_ratio"], 6): s for s in bed_spread(list(shipped.values()))}
     rows, skipped = [], []
     for run_dir in sorted((folder / "dem").glob("*/runs/*")):
         point = run_dir.name.split("-")[0]
@@ -157,8 +163,7 @@ def compare_pipeline(folder: Path, shipped: dict, patterns) -> int:
             skipped.append(f"{run_dir.name} (not finished)")
             continue
         ref = shipped[name]
-        prefix = name.rsplit("-", 1)[-1]                 # the shipped run's config hash, shortened
-        cfg0 = next((c for h, c in configs.items() if h.startswith(prefix)), None)
+        cfg0 = configs[name]
         if cfg0 is not None and bed_hash(cfg0) != bed_hash(load_config(run_dir / "config.toml")):
             skipped.append(f"{run_dir.name} (another bed recipe than the shipped run's)")
             continue
@@ -166,10 +171,8 @@ def compare_pipeline(folder: Path, shipped: dict, patterns) -> int:
         spread = floor.get(round(ref.fine_diameter / ref.gravel_diameter, 6))
         feed = json.loads((run_dir / "manifest.json").read_text(encoding="utf-8")).get("timings", {}).get("feed_wall_s", 0.0)
         rows.append((name, ref, again, pulse, final, beta, spread, feed))
-        print(f"{run_dir.name}: worst pulse {pulse:.3f}, final split {final:.3f}, beta {beta:.3f}"
-              + (f" (bed-to-bed median {np.median(spread.pulse):.3f} / {np.median(spread.final_split):.3f} / "
-                 f"{np.median(spread.beta):.3f})" if spread else " (one bed at this ratio: no spread)")
-              + f"; pulses {len(ref.fed)} / {len(again.fed)}; feeding {feed:.0f} s wall", flush=True)
+        print(f"{run_dir.name}: " + compared(ref, again, pulse, final, beta, spread) + f"; feeding {feed:.0f} s wall",
+              flush=True)
     for line in skipped:
         print(f"left out: {line}")
     if not rows:

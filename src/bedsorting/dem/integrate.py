@@ -47,15 +47,15 @@ PAIR_COLUMNS = 8
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
 def _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep, offsets, nbr, hist,
-              pair, p_ystar, p_gstar, p_damp, p_tratio, p_mu, box_len,
+              pair, row_sum, p_ystar, p_gstar, p_damp, p_tratio, p_mu, box_len,
               periodic, dt, update):
     """Per entry ``k`` of row ``i``, into ``pair[k]``: ``delta/2`` (-1 when not touching), the
     pair's force on ``i`` and ``n x F_t`` (one record per entry, :data:`PAIR_COLUMNS`).  Advances and
     resets the histories when ``update``.  Pairs of two resting particles (frozen or
     asleep) are skipped, their histories kept.
 
-    Returns the force and torque on ``i`` of its own row's pairs, ``fx, fy, fz, tx, ty, tz``,
-    summed in entry order: the first part of :func:`_gather`'s sum, taken while the pair's
+    Writes the force and torque on ``i`` of its own row's pairs into ``row_sum[i]``
+    (``fx, fy, fz, tx, ty, tz``), summed in entry order: the first part of :func:`_gather`'s sum, taken while the pair's
     values are in registers (the gather then reads only the entries where ``i`` is the
     neighbour; the same additions in the same order, so bit-identical to summing them
     there)."""
@@ -115,7 +115,8 @@ def _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep,
         pair[k, 4] = qx; pair[k, 5] = qy; pair[k, 6] = qz
         sfx += pfx; sfy += pfy; sfz += pfz
         stx -= ci * qx; sty -= ci * qy; stz -= ci * qz
-    return sfx, sfy, sfz, stx, sty, stz
+    row_sum[i, 0] = sfx; row_sum[i, 1] = sfy; row_sum[i, 2] = sfz
+    row_sum[i, 3] = stx; row_sum[i, 4] = sty; row_sum[i, 5] = stz
 
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
@@ -332,12 +333,9 @@ def _run_steps_py(nsteps, start_at_force, dt, pos, vel, omega, force, torque, xr
                 return s, STATUS_REBUILD, math.sqrt(max_step2)
         # forces at the new positions (pair pass), then gather + final_integrate
         for r in prange(nr):
-            i = rows_idx[r]
-            sums = _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep,
-                             offsets, nbr, hist, pair, p_ystar, p_gstar, p_damp,
-                             p_tratio, p_mu, box_len, periodic, dt, True)
-            for c6 in range(6):
-                row_sum[i, c6] = sums[c6]
+            _pair_row(rows_idx[r], pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep,
+                      offsets, nbr, hist, pair, row_sum, p_ystar, p_gstar, p_damp,
+                      p_tratio, p_mu, box_len, periodic, dt, True)
         for a in prange(na):
             i = awake_idx[a]
             fx, fy, fz, tx, ty, tz = _gather(
@@ -404,11 +402,9 @@ def _compute_forces_py(pos, vel, omega, force, torque, radius, mass, inv_mass, b
     n = pos.shape[0]
     row_sum = np.empty((n, 6))
     for i in prange(n):
-        sums = _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep, offsets, nbr,
-                         hist, pair, p_ystar, p_gstar, p_damp, p_tratio, p_mu,
-                         box_len, periodic, dt, False)
-        for c6 in range(6):
-            row_sum[i, c6] = sums[c6]
+        _pair_row(i, pos, vel, omega, radius, mass, inv_mass, mtype, frozen, asleep, offsets, nbr,
+                  hist, pair, row_sum, p_ystar, p_gstar, p_damp, p_tratio, p_mu,
+                  box_len, periodic, dt, False)
     for i in prange(n):
         if frozen[i] or asleep[i] != 0:
             force[i, 0] = 0.0; force[i, 1] = 0.0; force[i, 2] = 0.0

@@ -204,9 +204,9 @@ def _read_toml(path) -> dict:
 def list_presets() -> dict[str, str]:
     """Shipped preset names -> descriptions, sorted by name."""
     out = {}
-    for entry in sorted((e for e in _preset_dir().iterdir() if e.name.endswith(".toml")), key=lambda p: p.stem):
-        if entry.is_file():
-            out[entry.name[:-5]] = _read_toml(entry).get("pipeline", {}).get("description", "")
+    for entry in sorted((e for e in _preset_dir().iterdir() if e.suffix == ".toml" and e.is_file()),
+                        key=lambda p: p.stem):
+        out[entry.stem] = _read_toml(entry).get("pipeline", {}).get("description", "")
     return out
 
 
